@@ -19,19 +19,23 @@ from protocol import CHANNELS, COUNTER_MODULO
 
 from . import kalman_program as kp
 from .cordic import CordicVectoringPair
-from .kalman_compiler import (A_KINDS, ADDR_W, CAL_BASE, CIN, CTRL, DST, PC_W, Instr,
+from .kalman_compiler import (A_KINDS, ADDR_W, CAL_BASE, CIN, CTRL, DST, PC_W, Instr,  # noqa: F401
                               compile_program)
 from .layouts import AttitudeResult, CalibWrite, ImuSample
 
 __all__ = ["AttitudeResult", "CalibWrite", "KalmanDatapath", "SerialDivider"]
 
 
-# what travels down the MAC pipeline with an issued op (stage k reads ctl[k])
-Ctl = data.StructLayout({
-    "take": 1, "a_kind": 3, "neg": 1, "b_kind": 1, "b_gyro": 1, "cin": 2, "cabs": 1,
-    "dstart": 1, "c_addr": ADDR_W, "sh": 4, "sub": 1, "w": 2, "zd": 1, "dst": 2,
-    "dst_addr": ADDR_W,
-})
+def ctl_layout(addr_w=ADDR_W, sh_w=4):
+    """What travels down the MAC pipeline with an issued op (stage k reads ctl[k])."""
+    return data.StructLayout({
+        "take": 1, "a_kind": 3, "neg": 1, "b_kind": 1, "b_gyro": 1, "cin": 2, "cabs": 1,
+        "dstart": 1, "c_addr": addr_w, "sh": sh_w, "sub": 1, "w": 2, "zd": 1, "dst": 2,
+        "dst_addr": addr_w,
+    })
+
+
+Ctl = ctl_layout()
 
 
 class SerialDivider(wiring.Component):
@@ -93,8 +97,8 @@ class KalmanDatapath(wiring.Component):
     def elaborate(self, platform):
         m = Module()
         c = self.compiled
-        m.submodules.rom = rom = Memory(shape=Instr.size, depth=len(c.code), init=c.words())
-        m.submodules.rf = rf = Memory(shape=signed(kp.MUL_W), depth=1 << ADDR_W, init=c.init)
+        m.submodules.rom = rom = Memory(shape=c.instr.size, depth=len(c.code), init=c.words())
+        m.submodules.rf = rf = Memory(shape=signed(kp.MUL_W), depth=1 << c.addr_w, init=c.init)
         m.submodules.cordic = cordic = CordicVectoringPair(
             width=kp.CORDIC_WIDTH, iterations=kp.CORDIC_ITERATIONS, guard=kp.CORDIC_GUARD,
             angle_bits=kp.ANGLE_FRAC)
@@ -114,8 +118,9 @@ class KalmanDatapath(wiring.Component):
         """The program counter: the ROM is read at the next pc, so its word is the current
         instruction; wait instructions hold the pc until their condition."""
         rd = rom.read_port()
-        pc, fetched = Signal(PC_W), st.fetched
-        ins = Signal(Instr)
+        c = self.compiled
+        pc, fetched = Signal(c.pc_w), st.fetched
+        ins = Signal(c.instr)
         m.d.sync += fetched.eq(1)
         # the first clock after reset fetches word 0: no op, no control step in it
         m.d.comb += ins.eq(rd.data)
@@ -124,7 +129,7 @@ class KalmanDatapath(wiring.Component):
                    | (ctrl_is["cwait"] & cordic.o.valid) | (ctrl_is["dwait"] & div.done)
                    | (ctrl_is["owait"] & self.o.ready))
         jump = ctrl_is["jump"] | (ctrl_is["jdegen"] & st.degen)
-        nxt = Signal(PC_W)
+        nxt = Signal(c.pc_w)
         m.d.comb += [nxt.eq(Mux(jump, ins.target, Mux(advance, pc + 1, pc))), rd.addr.eq(nxt),
                      cordic.o.ready.eq(ctrl_is["cwait"])]
         m.d.sync += pc.eq(nxt)
@@ -156,7 +161,8 @@ class KalmanDatapath(wiring.Component):
         def addr(a, use_rate):
             return a | Mux(use_rate, st.rate, 0)
         dt_x = Array(Const(x, 1) for x in kp.DT_EXTRA)[st.rate]
-        ctl = [Signal(Ctl, name=f"ctl{k}") for k in range(6)]
+        layout = ctl_layout(self.compiled.addr_w, self.compiled.sh_w)
+        ctl = [Signal(layout, name=f"ctl{k}") for k in range(6)]
         m.d.comb += [rd_a.addr.eq(addr(ins.a_addr, ins.a_rate)),
                      rd_b.addr.eq(addr(ins.b_addr, ins.b_rate))]
         c0 = ctl[0]
@@ -250,7 +256,7 @@ class KalmanDatapath(wiring.Component):
             o.pitch_bias.eq(st.out[2]), o.roll_bias.eq(st.out[3]),
             o.status.eq(Mux(st.degen, STATUS_PITCH_DEGENERATE | STATUS_ROLL_DEGENERATE, 0)
                         | Mux(st.smp.gap, STATUS_GAP, 0) | Mux(st.satf, STATUS_SATURATED, 0)
-                        | Mux(st.calf, STATUS_CALIB_WRITTEN, 0)),
+                        | Mux(st.calf, STATUS_CALIB_WRITTEN, 0) | self.compiled.program.status),
         ]
         with m.If(self.o.valid & self.o.ready):
             m.d.sync += [st.satf.eq(0), st.calf.eq(0)]

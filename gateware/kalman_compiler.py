@@ -26,8 +26,8 @@ from protocol.calibration import N_REGISTERS
 
 from . import kalman_program as kp
 
-__all__ = ["compile_program", "Compiled", "Instr", "CTRL", "A_KINDS", "CAL_BASE", "ADDR_W",
-           "WRITE_STAGE"]
+__all__ = ["compile_program", "Compiled", "Instr", "instr_layout", "CTRL", "A_KINDS", "CAL_BASE",
+           "ADDR_W", "PC_W", "SH_W", "WRITE_STAGE"]
 
 ADDR_W = 6
 CAL_BASE = 0
@@ -39,13 +39,28 @@ DST = dict(none=0, mem=1, out=2, degen=3)
 A_KINDS = ("mem", "conv", "step", "div", "mag0", "ang0", "mag1", "ang1")
 B_KINDS = ("mem", "scale")
 PC_W = 8
+# a program larger than the seed widens its fields (Compiled.addr_w / pc_w / sh_w) up to these
+MAX_ADDR_W, MAX_PC_W, MAX_SH_W = 8, 10, 5
 
-Instr = data.StructLayout({
-    "issue": 1, "a_kind": 3, "a_addr": ADDR_W, "a_rate": 1, "raw": 3, "neg": 1,
-    "b_kind": 1, "b_gyro": 1, "b_addr": ADDR_W, "b_rate": 1, "c_addr": ADDR_W, "c_rate": 1,
-    "dst": 2, "dst_addr": ADDR_W, "sh": 4, "sh_dt": 1, "w": 2, "sub": 1, "zd": 1,
-    "ctrl": 3, "target": PC_W, "cin": 2, "cabs": 1, "dstart": 1,
-})
+SH_W = 4
+
+
+def instr_layout(addr_w=ADDR_W, pc_w=PC_W, sh_w=SH_W):
+    """The microinstruction of a program whose register file has 2**addr_w words, whose ROM
+    has at most 2**pc_w words and which uses at most 2**sh_w product shifts."""
+    return data.StructLayout({
+        "issue": 1, "a_kind": 3, "a_addr": addr_w, "a_rate": 1, "raw": 3, "neg": 1,
+        "b_kind": 1, "b_gyro": 1, "b_addr": addr_w, "b_rate": 1, "c_addr": addr_w, "c_rate": 1,
+        "dst": 2, "dst_addr": addr_w, "sh": sh_w, "sh_dt": 1, "w": 2, "sub": 1, "zd": 1,
+        "ctrl": 3, "target": pc_w, "cin": 2, "cabs": 1, "dstart": 1,
+    })
+
+
+Instr = instr_layout()          # the seed program's (the smallest: 6-bit addresses, 8-bit pc)
+
+
+def _bits(n):
+    return max(1, (n - 1).bit_length())
 
 
 @dataclass
@@ -57,9 +72,17 @@ class Compiled:
     shifts: tuple        # product window shifts, indexed by Instr.sh
     a_kinds: tuple       # A multiplexer inputs used
     idle_pc: int
+    addr_w: int = ADDR_W     # register file address bits (2**addr_w words)
+    pc_w: int = PC_W         # program counter bits
+    sh_w: int = SH_W         # shift index bits
+
+    @property
+    def instr(self):
+        return instr_layout(self.addr_w, self.pc_w, self.sh_w)
 
     def words(self):
-        return [Instr.const(w).as_value().value for w in self.code]
+        layout = self.instr
+        return [layout.const(w).as_value().value for w in self.code]
 
 
 def _key(x):
@@ -116,15 +139,19 @@ def _allocate(program):
                 [_dst_key(op.dst)] if isinstance(op, kp.Mac) else []):
             if k and k[0] in ("reg", "const", "rate") and k not in keys:
                 keys.append(k)
-    addr, init = {}, [0] * (1 << ADDR_W)
+    addr = {}
     for a in range(N_REGISTERS):
         addr[("cal", a)] = CAL_BASE + a
     nxt = CAL_BASE + 16
     rate = [k for k in keys if k[0] == "rate"]
+    if N_REGISTERS > 16:
+        raise ValueError("more than 16 calibration registers")
     words = 16 + 4 * len(rate) + len(keys) - len(rate)
-    if words > 1 << ADDR_W:
+    addr_w = max(ADDR_W, _bits(words))
+    if addr_w > MAX_ADDR_W:
         raise ValueError(f"program {program.name}: {words} register file words, "
-                         f"more than {1 << ADDR_W}")
+                         f"more than {1 << MAX_ADDR_W}")
+    init = [0] * (1 << addr_w)
     for k in rate:
         addr[k] = nxt
         init[nxt:nxt + 4] = k[1]
@@ -140,7 +167,7 @@ def _allocate(program):
     for v in init:
         if not -lim <= v < lim:
             raise ValueError(f"constant {v} does not fit {kp.MUL_W} bits")
-    return addr, init
+    return addr, init, addr_w
 
 
 def _shifts(program):
@@ -274,10 +301,11 @@ class _Scheduler:
 
 
 def compile_program(program):
-    addr, init = _allocate(program)
+    addr, init, addr_w = _allocate(program)
     shifts = _shifts(program)
-    if len(shifts) > 16:
-        raise ValueError(f"{len(shifts)} product shifts; the instruction holds 16")
+    sh_w = max(SH_W, _bits(len(shifts)))
+    if sh_w > MAX_SH_W:
+        raise ValueError(f"{len(shifts)} product shifts; the instruction holds {1 << MAX_SH_W}")
     s = _Scheduler(addr, shifts)
     s.run(program.reset)
     idle = s.control("idle", s.drain())
@@ -285,7 +313,8 @@ def compile_program(program):
     if s.cordic == "running":
         raise ValueError("the sample program ends with the CORDIC running")
     s.control("jump", s.drain(), target=idle)
-    if s.t > 1 << PC_W:
-        raise ValueError(f"program {program.name}: {s.t} instructions, more than {1 << PC_W}")
+    pc_w = max(PC_W, _bits(s.t))
+    if pc_w > MAX_PC_W:
+        raise ValueError(f"program {program.name}: {s.t} instructions, more than {1 << MAX_PC_W}")
     a_kinds = tuple(sorted({f.get("a_kind", 0) for f in s.code if f.get("issue")}))
-    return Compiled(program, addr, init, s.code, shifts, a_kinds, idle)
+    return Compiled(program, addr, init, s.code, shifts, a_kinds, idle, addr_w, pc_w, sh_w)

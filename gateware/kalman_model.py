@@ -223,6 +223,6 @@ class KalmanModel:
     def _output(self):
         status = ((STATUS_PITCH_DEGENERATE | STATUS_ROLL_DEGENERATE) * self.degen
                   | STATUS_GAP * self._ctx["gap"] | STATUS_SATURATED * self.sat_flag
-                  | STATUS_CALIB * self.calib_flag)
+                  | STATUS_CALIB * self.calib_flag | self.program.status)
         self.sat_flag = self.calib_flag = False
         self._result = (self._ctx["counter"], *self.out, status)

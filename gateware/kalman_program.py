@@ -166,6 +166,7 @@ class Program:
     name: str
     reset: tuple
     sample: tuple
+    status: int = 0     # protocol.attitude status bits set in every result (which program)
 
 
 # --- the datapath's fixed formats -------------------------------------------------------

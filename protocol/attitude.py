@@ -19,7 +19,7 @@ from .wire import COUNTER_MODULO, FRAME_END, FrameError
 __all__ = [
     "ATT_START", "ATT_END", "ATT_LEN", "ANGLE_LSB_RAD", "BIAS_LSB_RAD_S",
     "STATUS_PITCH_DEGENERATE", "STATUS_ROLL_DEGENERATE", "STATUS_GAP", "STATUS_SATURATED",
-    "STATUS_CALIB_WRITTEN",
+    "STATUS_CALIB_WRITTEN", "STATUS_PROGRAM_GKF", "PROGRAMS", "program_of",
     "Attitude", "crc16_ccitt", "encode_attitude", "decode_attitude",
 ]
 
@@ -34,6 +34,13 @@ STATUS_ROLL_DEGENERATE = 1 << 1
 STATUS_GAP = 1 << 2                # IMU counter skipped before this frame
 STATUS_SATURATED = 1 << 3          # an internal value saturated in this update
 STATUS_CALIB_WRITTEN = 1 << 4      # a calibration register was written since the previous frame
+STATUS_PROGRAM_GKF = 1 << 5        # computed by the "gkf" datapath program (clear: "seed")
+PROGRAMS = ("seed", "gkf")         # the datapath programs a --kalman build can run
+
+
+def program_of(status):
+    """The datapath program ("seed" or "gkf") that produced an attitude frame's status."""
+    return "gkf" if status & STATUS_PROGRAM_GKF else "seed"
 
 
 @dataclass(frozen=True)
@@ -44,6 +51,10 @@ class Attitude:
     pitch_bias: int
     roll_bias: int
     status: int
+
+    @property
+    def program(self):
+        return program_of(self.status)
 
     @property
     def pitch_rad(self):

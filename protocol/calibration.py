@@ -36,6 +36,8 @@ REGISTERS = (
     ("gyro_offset_pitch", 6, 512 << 6), ("gyro_offset_roll", 7, 512 << 6),
     ("gyro_scale_pitch", 8, 0), ("gyro_scale_roll", 9, 0),
     ("acc_min", 10, 256),
+    # the yaw gyro: only the gkf program uses it (its bias and tilt coupling when tilted)
+    ("gyro_offset_yaw", 11, 512 << 6), ("gyro_scale_yaw", 12, 0),
 )
 REG = {name: addr for name, addr, _ in REGISTERS}
 REG_RESET = {addr: reset for _, addr, reset in REGISTERS}

@@ -90,7 +90,7 @@ def main(argv=None):
     else:
         print(f"wrote {path} (module {TOP_NAME}, clk {config.clk_freq:g} Hz, IMU "
               f"{config.imu_baud:g} baud, PC {config.pc_baud:g} baud"
-              f"{', Kalman attitude frames' if config.kalman else ''})")
+              f"{f', Kalman attitude frames ({config.kalman_program})' if config.kalman else ''})")
     return 0
 
 

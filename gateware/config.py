@@ -16,7 +16,9 @@ their own arguments too; the bounds are what the hardware and tools can hold):
   --fifo-depth N       1 .. 8192 bytes (the iCEBreaker's UP5K holds 15 KiB of block RAM in
                        all; 8192 bytes is 0.7 s of a 115 200 baud line)
   --cmd-fifo-depth N   1 .. 8192 bytes, the PC -> IMU buffer
-  --kalman             the fixed-point Kalman datapath and its attitude frames
+  --kalman [PROGRAM]   the fixed-point Kalman datapath and its attitude frames, running the
+                       program PROGRAM: "seed" (the thesis's filter; bare --kalman) or "gkf"
+                       (the host's default tilt filter; protocol.attitude.PROGRAMS)
   --max-frame-rate HZ  the highest IMU frame rate the relay must carry, 1 .. 100 000 frames/s;
                        with --kalman each frame, its result and its attitude frame must fit one
                        frame period (an error otherwise)
@@ -38,14 +40,14 @@ import json
 import math
 
 from protocol import FRAME_LEN, UART_BITS_PER_BYTE
-from protocol.attitude import ATT_LEN
+from protocol.attitude import ATT_LEN, PROGRAMS
 from protocol.status import STATUS_LEN
 
 from .checks import (MIN_OVERSAMPLING, ParameterError, check_integer, check_number, check_rate,
                      debounce_cycles)
 
 __all__ = ["RelayConfig", "ConfigError", "FLAGS", "KALMAN_CYCLES_PER_SAMPLE",
-           "IMU_BAUD_MARGIN"]
+           "KALMAN_PROGRAM_CYCLES", "IMU_BAUD_MARGIN"]
 
 CLK_FREQ_RANGE = (1e3, 1e9)
 BAUD_MIN = 300
@@ -54,6 +56,9 @@ FIFO_DEPTH_RANGE = (1, 8192)
 FRAME_RATE_RANGE = (1, 100_000)
 STATUS_PERIOD_RANGE = (0.01, 3600)   # s; an hour is beyond any useful health report
 KALMAN_CYCLES_PER_SAMPLE = 231   # result plus the covariance update for the next sample
+# the same bound per datapath program (clocks from a sample's acceptance until the datapath
+# is idle again, its result taken at once; tests/gateware/test_kalman_gkf.py measures gkf's)
+KALMAN_PROGRAM_CYCLES = {"seed": KALMAN_CYCLES_PER_SAMPLE, "gkf": 1200}
 IMU_BAUD_MARGIN = 0.98           # a real IMU may run slow: the Atomic IMU is 1.4 % slow
 
 FLAGS = {"clk_freq": "--clk-freq", "imu_baud": "--imu-baud", "pc_baud": "--pc-baud",
@@ -62,6 +67,7 @@ FLAGS = {"clk_freq": "--clk-freq", "imu_baud": "--imu-baud", "pc_baud": "--pc-ba
          "max_frame_rate": "--max-frame-rate", "status": "--status",
          "status_period_s": "--status-period-s"}
 _STATUS_FIELDS = ("status", "status_period_s")
+_KALMAN_FIELDS = ("kalman_program",)
 
 
 # A relay option out of its range: gateware.checks' one exception type for a bad parameter,
@@ -77,7 +83,8 @@ class RelayConfig:
     debounce_ms: float = 10
     fifo_depth: int = 64             # IMU -> PC bytes
     cmd_fifo_depth: int = 16         # PC -> IMU bytes waiting while a config byte goes out
-    kalman: bool = False
+    kalman: bool = False             # also accepts a program name: kalman="gkf"
+    kalman_program: str = "seed"     # with kalman: protocol.attitude.PROGRAMS
     max_frame_rate: float = 300      # frames/s; the thesis's fastest rate
     # off by default: the PC stream stays the stock IMU byte stream (tools that read a stock
     # Atomic IMU keep working) and the default relay, its size and its figures are unchanged
@@ -98,8 +105,14 @@ class RelayConfig:
         put("debounce_ms", ms)
         for name in ("fifo_depth", "cmd_fifo_depth"):
             put(name, check_integer(FLAGS[name], getattr(self, name), *FIFO_DEPTH_RANGE))
+        if isinstance(self.kalman, str):
+            put("kalman_program", self.kalman)
+            put("kalman", True)
         if not isinstance(self.kalman, bool):
-            raise ParameterError(f"--kalman is on or off, not {self.kalman!r}")
+            raise ParameterError(f"--kalman is on or off or a program, not {self.kalman!r}")
+        if self.kalman_program not in PROGRAMS:
+            raise ParameterError(f"--kalman {self.kalman_program!r}: the datapath programs are "
+                                 f"{', '.join(PROGRAMS)}")
         rate = check_number("--max-frame-rate", self.max_frame_rate, *FRAME_RATE_RANGE,
                             unit=" frames/s")
         put("max_frame_rate", rate)
@@ -124,7 +137,7 @@ class RelayConfig:
         at --max-frame-rate, so that no IMU byte ever waits for an attitude frame."""
         rate = self.max_frame_rate
         imu_time = FRAME_LEN * UART_BITS_PER_BYTE / (self.imu_baud * IMU_BAUD_MARGIN)
-        spare = 1 / rate - imu_time - KALMAN_CYCLES_PER_SAMPLE / self.clk_freq
+        spare = 1 / rate - imu_time - self.kalman_cycles / self.clk_freq
         if spare <= 0:
             raise ParameterError(f"--max-frame-rate {rate:g}: IMU frames of "
                                  f"{imu_time * 1e3:.2f} ms at {self.imu_baud:g} baud "
@@ -134,6 +147,11 @@ class RelayConfig:
             raise ParameterError(f"--pc-baud {self.pc_baud:g}: attitude frames (--kalman) do not "
                                  f"fit between IMU frames at --max-frame-rate {rate:g}; "
                                  f"--pc-baud must be at least {need:.0f}")
+
+    @property
+    def kalman_cycles(self):
+        """Clocks the datapath needs per sample with this build's program (0 without)."""
+        return KALMAN_PROGRAM_CYCLES[self.kalman_program] if self.kalman else 0
 
     def warnings(self):
         """One line per reason this legal configuration cannot relay the IMU stream without
@@ -162,6 +180,9 @@ class RelayConfig:
         d = dataclasses.asdict(self)
         if not self.status:         # a relay without telemetry keeps its pre-telemetry key
             for name in _STATUS_FIELDS:
+                del d[name]
+        if not self.kalman:         # nor one without the datapath its key before programs
+            for name in _KALMAN_FIELDS:
                 del d[name]
         return d
 
@@ -200,9 +221,12 @@ class RelayConfig:
         g.add_argument("--cmd-fifo-depth", metavar="N", type=fifo,
                        help=f"PC -> IMU FIFO, bytes (default {d.cmd_fifo_depth}, "
                             f"{fifo.range_text})")
-        g.add_argument("--kalman", action="store_true", default=None,
+        g.add_argument("--kalman", nargs="?", const="seed", choices=PROGRAMS, metavar="PROGRAM",
+                       default=None,
                        help="with the fixed-point Kalman datapath: attitude frames follow the "
-                            "IMU frames on the PC stream")
+                            "IMU frames on the PC stream; PROGRAM: " + " or ".join(PROGRAMS)
+                            + " (the thesis's filter, the default; the host's default tilt "
+                              "filter)")
         g.add_argument("--max-frame-rate", metavar="HZ", type=rate,
                        help=f"highest IMU frame rate to carry, frames/s (default "
                             f"{d.max_frame_rate:g}; {rate.range_text}); with --kalman the "
@@ -227,6 +251,8 @@ class RelayConfig:
         did not give (e.g. a board's clock). Raises ConfigError."""
         values = {**defaults, **{name: getattr(args, name) for name in FLAGS
                                  if getattr(args, name, None) is not None}}
+        if values.get("kalman") is True:
+            values["kalman"] = "seed"       # store_true of older callers: the seed program
         if getattr(args, "status_period_s", None) is not None and getattr(args, "status", None) is None:
             values["status"] = True         # a period asks for telemetry
         return cls(**values)

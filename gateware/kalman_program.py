@@ -31,7 +31,7 @@ from .cordic import atan_table, cordic_gain
 
 __all__ = ["Reg", "Const", "RateConst", "Cal", "Conv", "Scale", "Step", "CordicOut", "DivOut",
            "Abs", "Out", "DEGEN", "DtShift", "Mac", "CordicStart", "CordicWait", "DivStart",
-           "DivWait", "Output", "UnlessDegen", "Program", "seed_program", "SEED",
+           "DivWait", "Output", "UnlessDegen", "Program", "seed_program", "SEED", "program_named",
            "MUL_W", "WIDTHS", "STEP_MAX", "DIV_FRAC", "CORDIC_WIDTH", "CORDIC_ITERATIONS",
            "CORDIC_GUARD", "ANGLE_FRAC", "ATAN_TABLE", "CORDIC_GAIN", "DT_EXTRA", "DT_MANT",
            "ACC_SCALE_DEFAULT", "GYRO_SCALE_DEFAULT"]
@@ -270,3 +270,13 @@ def seed_program(r=0.3, q_angle=0.001, q_gyro=0.003, p0=1.0):
 
 
 SEED = seed_program()
+
+
+def program_named(name):
+    """The Program a `--kalman NAME` build runs (protocol.attitude.PROGRAMS)."""
+    if name == "seed":
+        return SEED
+    if name == "gkf":
+        from .kalman_gkf import GKF
+        return GKF
+    raise ValueError(f"no datapath program {name!r}")

@@ -119,8 +119,9 @@ class IMURelay(wiring.Component):
             from .calib_command import CalibCommand
             from .config_tracker import ConfigTracker
             from .kalman import KalmanDatapath
+            from .kalman_program import program_named
             from .pc_merge import FrameBoundaryMerge
-            self.kalman = KalmanDatapath()
+            self.kalman = KalmanDatapath(program_named(config.kalman_program))
             self.att_tx = AttitudeSerializer()
             self.calib_command = CalibCommand()
             self.config_tracker = ConfigTracker()

@@ -1,6 +1,7 @@
 """cocotb testbench: the emitted KalmanDatapath Verilog against gateware.kalman_model.
 
-Environment: KALMAN_RANDOM, KALMAN_MOTION (sample counts), KALMAN_SEED.
+Environment: KALMAN_RANDOM, KALMAN_MOTION (sample counts), KALMAN_SEED, KALMAN_PROGRAM (the
+datapath program the Verilog was emitted with, default seed).
 """
 import os
 
@@ -10,6 +11,7 @@ from cocotb.clock import Clock
 from cocotb.triggers import ReadOnly, RisingEdge
 
 from gateware.kalman_model import KalmanModel
+from gateware.kalman_program import program_named
 from gateware.layouts import AttitudeResult, CalibWrite, ImuSample
 from protocol import CHANNELS
 from protocol.calibration import REG
@@ -41,7 +43,8 @@ async def run_vectors(dut, raw, rate_index, sens, writes=None, gaps=None):
     for _ in range(3):
         await RisingEdge(dut.clk)
     dut.rst.value = 0
-    model = KalmanModel(rate_index, sens)
+    model = KalmanModel(rate_index, sens, program=program_named(os.environ.get("KALMAN_PROGRAM",
+                                                                              "seed")))
     writes = writes or {}
     for n, row in enumerate(raw.tolist()):
         for addr, value in writes.get(n, ()):

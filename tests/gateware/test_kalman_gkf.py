@@ -1,0 +1,116 @@
+# amaranth: UnusedElaboratable=no
+"""The gkf datapath program: its parameters against the host's, its bit-exact model against
+the float transcription (sim.gkf_reference) and that against the host's gkf kernel, the
+gateware against the model in the Amaranth simulator (short; Verilator: test_kalman_verilator)."""
+import numpy as np
+import pytest
+from amaranth.sim import Simulator
+
+from gateware.config import KALMAN_PROGRAM_CYCLES
+from gateware.kalman import KalmanDatapath
+from gateware.kalman_gkf import GKF, GKF_HW_PARAMS
+from gateware.kalman_model import KalmanModel
+from protocol import CHANNELS, RATES_HZ
+from protocol.attitude import ANGLE_LSB_RAD, STATUS_GAP, STATUS_PROGRAM_GKF, program_of
+from protocol.calibration import REG
+from sim.gkf_reference import gkf_float
+
+from .kalman_vectors import motion_counts, random_counts
+from .stream_helpers import transact
+
+
+def run_model(raw, rate_index=3, sens=0, writes=None, gaps=None):
+    m = KalmanModel(rate_index, sens, program=GKF)
+    out = []
+    for n, row in enumerate(raw.tolist()):
+        for addr, value in (writes or {}).get(n, ()):
+            m.write(addr, value)
+        out.append(m.step(n & 0x7FFF, row, bool(gaps is not None and gaps[n])))
+    return np.array(out)
+
+
+def run_dut(raw, rate_index=3, sens=0, writes=None, gaps=None):
+    """Results and, per sample, (clocks to the result, clocks until ready for the next)."""
+    dut = KalmanDatapath(GKF)
+    results, lat = [], []
+
+    async def tb(ctx):
+        ctx.set(dut.rate, rate_index)
+        ctx.set(dut.sensitivity, sens)
+        ctx.set(dut.o.ready, 1)
+        for n, row in enumerate(raw.tolist()):
+            for addr, value in (writes or {}).get(n, ()):
+                ctx.set(dut.calib.valid, 1)
+                ctx.set(dut.calib.payload, {"addr": addr, "value": value})
+                await ctx.tick().until(dut.calib.ready)
+                ctx.set(dut.calib.valid, 0)
+            gap = bool(gaps is not None and gaps[n])
+            p, cycles = await transact(ctx, dut, {"counter": n & 0x7FFF, "gap": gap,
+                                                  **dict(zip(CHANNELS, row))})
+            busy = cycles
+            while not ctx.get(dut.i.ready):
+                await ctx.tick()
+                busy += 1
+            results.append((p.counter, p.pitch, p.roll, p.pitch_bias, p.roll_bias, p.status))
+            lat.append((cycles, busy))
+
+    sim = Simulator(dut)
+    sim.add_clock(1e-6)
+    sim.add_testbench(tb)
+    sim.run()
+    return np.array(results), lat
+
+
+def test_parameters_are_the_hosts_atomic_imu_figures():
+    from host.attitude.noise import atomic_imu_noise, gkf_params_from_noise
+    for hz in RATES_HZ:
+        host = gkf_params_from_noise(atomic_imu_noise(hz, 1.5))
+        for k, v in GKF_HW_PARAMS[hz].items():
+            assert v == pytest.approx(host[k], rel=1e-5), (hz, k)
+
+
+def angle_err_deg(res, col, ref):
+    e = np.degrees(res[:, col] * ANGLE_LSB_RAD - ref)
+    return (e + 180) % 360 - 180
+
+
+@pytest.mark.parametrize("rate_index,sens", [(3, 0), (0, 1)])
+def test_model_follows_float(rate_index, sens):
+    """The fixed-point program against its float transcription on the same counts: within
+    the int16 output rounding plus a few 1e-3 deg (docs/kalman.md, gkf error budget)."""
+    raw = motion_counts(1200, RATES_HZ[rate_index], seed=2)
+    res = run_model(raw, rate_index, sens)
+    fp, fr, *_ = gkf_float(raw, rate_index, sens)
+    for col, ref in ((1, fp), (2, fr)):
+        e = angle_err_deg(res, col, ref)
+        assert np.max(np.abs(e)) < 0.01 and np.sqrt(np.mean(e ** 2)) < 0.004
+    assert all(program_of(s) == "gkf" for s in res[:, 5])
+
+
+def test_float_is_the_hosts_gkf_without_rest():
+    """sim.gkf_reference against host.attitude's kernel with the same parameters and rest
+    detection off (the program's one structural difference): the same filter."""
+    from host.attitude import GkfTilt, angles_from_gravity
+    from sim.gkf_reference import counts_to_si
+    raw = motion_counts(1200, 300, seed=4)
+    acc_g, gyr = counts_to_si(raw)
+    host = GkfTilt(300.0, noise=None, rest_time=1e9, **GKF_HW_PARAMS[300]).update_many(
+        acc_g * 9.80665, gyr)
+    fp, fr, *_ = gkf_float(raw)
+    for ours, theirs in ((fp, host.pitch), (fr, host.roll)):
+        e = np.degrees(ours - theirs)
+        assert np.max(np.abs(e)) < 0.02 and np.sqrt(np.mean(e ** 2)) < 0.005
+
+
+def test_gateware_bit_exact_random_gaps_calibration():
+    raw = np.concatenate((motion_counts(24, seed=5), random_counts(16, seed=6)))
+    gaps = np.random.default_rng(7).random(len(raw)) < 0.15
+    writes = {10: [(REG["gyro_offset_yaw"], 530 << 6), (REG["acc_scale_az"], 9000)],
+              30: [(REG["acc_min"], 0xFFFF)]}
+    hw, lat = run_dut(raw, 3, 0, writes, gaps)
+    sw = run_model(raw, 3, 0, writes, gaps)
+    assert hw.tolist() == sw.tolist()
+    assert all(s & STATUS_PROGRAM_GKF for s in sw[:, 5]) and any(s & STATUS_GAP for s in sw[:, 5])
+    # the relay's fit check uses this bound for the gkf program
+    assert max(b for _, b in lat) <= KALMAN_PROGRAM_CYCLES["gkf"]
+    print("gkf latency", min(c for c, _ in lat), max(c for c, _ in lat), "busy", max(b for _, b in lat))

@@ -121,12 +121,13 @@ class GkfFloat:
         return g, self.b.copy(), not ok
 
 
-def gkf_float(raw, rate_index=3, sensitivity_index=0, regs=None, counters=None):
+def gkf_float(raw, rate_index=3, sensitivity_index=0, regs=None, counters=None, params=None):
     """The gkf program in float on raw counts (N, 6): (pitch, roll, bias_pitch, bias_roll,
-    gravity (N, 3)) in rad and rad/s. counters: the frames' counters (default 0, 1, ...)."""
+    gravity (N, 3)) in rad and rad/s. counters: the frames' counters (default 0, 1, ...);
+    params: per rate, as gateware.kalman_gkf.GKF_HW_PARAMS (the default)."""
     acc, gyr = counts_to_si(raw, sensitivity_index, regs)
     regs = [REG_RESET[a] for a in range(N_REGISTERS)] if regs is None else regs
-    f = GkfFloat(RATES_HZ[rate_index], acc_min_g=regs[REG["acc_min"]] * 2.0 ** -12)
+    f = GkfFloat(RATES_HZ[rate_index], params, acc_min_g=regs[REG["acc_min"]] * 2.0 ** -12)
     n = len(acc)
     grav, bias = np.empty((n, 3)), np.empty((n, 3))
     prev = None

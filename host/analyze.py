@@ -25,7 +25,7 @@ import os
 
 import numpy as np
 
-from protocol.attitude import ANGLE_LSB_RAD
+from protocol.attitude import ANGLE_LSB_RAD, program_of
 from protocol.outputs import replace_atomically
 from protocol.wire import BODY_GYRO, CHANNELS, COUNTER_MODULO
 
@@ -131,8 +131,18 @@ class Analysis:
         ok = (k >= 0) & (d.counter[np.maximum(k, 0)] == d.att_counter)
         if not ok.any():
             return None
+        programs = sorted({program_of(int(v)) for v in np.unique(d.att_status[ok])})
         return {"t": self.t[k[ok]], "pitch": d.att_pitch[ok] * ANGLE_LSB_RAD,
-                "roll": d.att_roll[ok] * ANGLE_LSB_RAD, "k": k[ok]}
+                "roll": d.att_roll[ok] * ANGLE_LSB_RAD, "k": k[ok], "program": "+".join(programs)}
+
+    def _host_gkf_like_fpga(self):
+        """The host's gkf with the FPGA gkf program's parameters (docs/kalman.md)."""
+        from gateware.kalman_gkf import GKF_HW_PARAMS
+        from host import attitude
+        rate = min(GKF_HW_PARAMS, key=lambda hz: abs(hz - self.rate_hz))
+        r = attitude.estimate_tilt(self.acc, self.gyr, self.rate_hz, noise=None,
+                                   **GKF_HW_PARAMS[rate])
+        return r.pitch, r.roll
 
     def truth_errors(self):
         """Per estimator: RMS inclination error (deg) and RMS pitch / roll error (deg)."""
@@ -163,11 +173,16 @@ class Analysis:
         s["truth_rms_deg"] = self.truth_errors()
         s["truth_unmatched"] = self.truth_unmatched
         if self.fpga is not None:
-            p, r, _ = self.est["seed"] if "seed" in self.est else next(iter(self.est.values()))
+            s["fpga_program"] = prog = self.fpga["program"]
             k = self.fpga["k"]
-            s["fpga_vs_host_seed_rms_deg"] = tuple(
-                float(np.sqrt(np.mean(_wrap(a - b) ** 2))) * _DEG
-                for a, b in ((self.fpga["pitch"], p[k]), (self.fpga["roll"], r[k])))
+            if prog == "gkf":
+                p, r = self._host_gkf_like_fpga()
+            else:
+                p, r, _ = self.est["seed"] if "seed" in self.est else next(iter(self.est.values()))
+            if prog in ("seed", "gkf"):
+                s[f"fpga_vs_host_{prog}_rms_deg"] = tuple(
+                    float(np.sqrt(np.mean(_wrap(a - b) ** 2))) * _DEG
+                    for a, b in ((self.fpga["pitch"], p[k]), (self.fpga["roll"], r[k])))
         return s
 
 
@@ -214,9 +229,13 @@ def format_summary(s, log_name=""):
             lines.append(f"  {name:30s} {i:9.3f} {p:8.3f} {r:7.3f}")
     if s.get("truth_unmatched"):
         lines.append("truth sidecar present, but none of its counters match the decoded frames")
-    if "fpga_vs_host_seed_rms_deg" in s:
-        p, r = s["fpga_vs_host_seed_rms_deg"]
-        lines.append(f"FPGA Kalman vs host seed filter, RMS (deg): pitch {p:.3f}  roll {r:.3f}")
+    if s.get("fpga_program"):
+        lines.append(f"FPGA Kalman program (attitude frames' status): {s['fpga_program']}")
+    for prog in ("seed", "gkf"):
+        if f"fpga_vs_host_{prog}_rms_deg" in s:
+            p, r = s[f"fpga_vs_host_{prog}_rms_deg"]
+            what = "seed filter" if prog == "seed" else "gkf (the program's parameters)"
+            lines.append(f"FPGA Kalman vs host {what}, RMS (deg): pitch {p:.3f}  roll {r:.3f}")
     return "\n".join(lines)
 
 

@@ -20,8 +20,9 @@ byte 0x10 | S<<2 | F from the switches (--sensitivity, --rate); the IMU finishes
 power-up, starts streaming, and the PC stream is decoded with protocol.decode. The report gives
 frames sent (by the firmware model), received and lost, the decoder's and the framer's counters.
 With --kalman the relay also sends its attitude frames; the report compares them with the
-bit-exact model (gateware.kalman_model), the host's float "seed" filter on the same counts and
-the motion's ground truth (matched by frame counter).
+bit-exact model (gateware.kalman_model) of the build's program (--kalman seed|gkf), that
+program's float filter on the same counts (seed: the host's "seed" filter; gkf:
+sim.gkf_reference) and the motion's ground truth (matched by frame counter).
 --faults SPEC damages the IMU's line (sim/faults.py: flips, glitch, burst, unplug, drift,
 pc-baud); the report then gives every sent frame's fate (sim/accounting.py): delivered,
 corrupted, or dropped with the counter that saw it, and `unaccounted` (must be 0).
@@ -154,8 +155,9 @@ def report_lines(s, imu="model"):
         yield (f"  attitude frames {s['attitude_frames']} (merge: sent {m['att_sent']}, dropped "
                f"{m['att_dropped']}); IMU stream without them "
                f"{'identical' if s['stream_identical_without_attitude'] else 'DIFFERENT'}")
-        yield (f"  FPGA vs bit-exact model: {s['fpga_vs_model_mismatches']} mismatches; vs float "
-               f"seed filter: max {fl['pitch']} deg pitch, {fl['roll']} deg roll")
+        yield (f"  program {s['program']} (frames say: {'+'.join(s['attitude_programs'])}); FPGA "
+               f"vs bit-exact model: {s['fpga_vs_model_mismatches']} mismatches; vs float "
+               f"{s['program']} filter: max {fl['pitch']} deg pitch, {fl['roll']} deg roll")
         yield (f"  FPGA vs truth: pitch RMS {rms['pitch']} max {mx['pitch']} deg, roll RMS "
                f"{rms['roll']} max {mx['roll']} deg")
     if s["faults"]["spec"]:
@@ -241,7 +243,8 @@ def main(argv=None):
     ok = summary["expected_config_byte"] in summary["config_bytes"] and (
         summary["frames_lost"] == 0 if not args.faults else summary["unaccounted"] == 0)
     if sc.relay.kalman:
-        ok = ok and summary["fpga_vs_model_mismatches"] == 0
+        ok = ok and summary["fpga_vs_model_mismatches"] == 0 and \
+            summary["attitude_programs"] in ([], [sc.relay.kalman_program])
     return 0 if ok else 1
 
 

@@ -1,5 +1,6 @@
 """The --kalman board run's attitude check: the FPGA's attitude frames against the bit-exact
-model, the float "seed" filter (sim.seed_filter, the host's) and the motion's ground truth.
+model of the build's program, its float filter (seed: sim.seed_filter, the host's; gkf:
+sim.gkf_reference) and the motion's ground truth.
 
 The model is driven as the relay drives its datapath: the rate and sensitivity in force when
 each sample arrives (the configuration byte, sent by the button before the IMU streams, applies
@@ -11,7 +12,7 @@ import math
 import numpy as np
 
 from protocol import COUNTER_MODULO, RATES_HZ, SENSITIVITIES_G
-from protocol.attitude import ANGLE_LSB_RAD, ATT_LEN, STATUS_GAP
+from protocol.attitude import ANGLE_LSB_RAD, ATT_LEN, STATUS_GAP, program_of
 
 __all__ = ["attitude_summary", "seed_axis_dt"]
 
@@ -27,9 +28,11 @@ def _steps(counters):
     return out
 
 
-def _model_outputs(counters, samples, rate_index, sens_index):
+def _model_outputs(counters, samples, rate_index, sens_index, program="seed"):
     from gateware.kalman_model import KalmanModel
-    model = KalmanModel(rate_index=rate_index, sensitivity_index=sens_index)
+    from gateware.kalman_program import program_named
+    model = KalmanModel(rate_index=rate_index, sensitivity_index=sens_index,
+                        program=program_named(program))
     out, prev = [], None
     for c, s in zip(counters, samples):
         gap = prev is None or c != (prev + 1) % COUNTER_MODULO
@@ -77,7 +80,8 @@ def attitude_summary(imu_bytes, pc_bytes, sc, truth):
     imu = decode_bytes(imu_bytes)
     pc = decode_bytes(pc_bytes)
     counters = imu.counter.astype(np.int64)
-    model = _model_outputs(counters, imu.samples, rate_index, sens_index)
+    program = sc.relay.kalman_program
+    model = _model_outputs(counters, imu.samples, rate_index, sens_index, program)
     fpga = list(zip(*(a.astype(np.int64).tolist() for a in
                       (pc.att_counter, pc.att_pitch, pc.att_roll, pc.att_pitch_bias,
                        pc.att_roll_bias, pc.att_status))))
@@ -85,9 +89,12 @@ def attitude_summary(imu_bytes, pc_bytes, sc, truth):
     mismatches = sum(f != model[i] for f, i in zip(fpga, idx))
     pitch = pc.att_pitch.astype(np.float64) * ANGLE_LSB_RAD
     roll = pc.att_roll.astype(np.float64) * ANGLE_LSB_RAD
-    fp, fr, _, _ = float_reference(imu.samples, rate_index, sens_index,
-                                 
-                                   seed_axis=seed_axis_dt(np.array(_steps(counters)) / sc.rate))
+    if program == "gkf":
+        from sim.gkf_reference import gkf_float
+        fp, fr, _, _, _ = gkf_float(imu.samples, rate_index, sens_index, counters=counters)
+    else:
+        fp, fr, _, _ = float_reference(imu.samples, rate_index, sens_index,
+                                       seed_axis=seed_axis_dt(np.array(_steps(counters)) / sc.rate))
     # the attitude frame rounds the angle to its int16 LSB (0.0055 deg); the float filter's
     # angle is compared unrounded, so that half LSB is part of the error
     t_pitch, t_roll = np.asarray(truth["pitch"]), np.asarray(truth["roll"])
@@ -104,7 +111,8 @@ def attitude_summary(imu_bytes, pc_bytes, sc, truth):
     sm_p, sr_p = stats(fp[idx] - t_pitch[idx])
     sm_r, sr_r = stats(fr[idx] - t_roll[idx])
     return {
-        "attitude_frames": n, "imu_frames_in": len(counters),
+        "attitude_frames": n, "imu_frames_in": len(counters), "program": program,
+        "attitude_programs": sorted({program_of(int(v)) for v in np.unique(pc.att_status)}),
         "attitude_status_gap": int(np.count_nonzero(pc.att_status & STATUS_GAP)),
         "fpga_vs_model_mismatches": int(mismatches),
         "fpga_vs_float_max_deg": {"pitch": fm_p, "roll": fm_r},

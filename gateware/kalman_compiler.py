@@ -12,7 +12,10 @@ or the divider, wait for one of them, present the result, branch). The compiler
   result is written at issue + 5; A and B are read at issue, C at issue + 3, all from
   synchronous read ports), so independent ops follow each other every clock;
 * drains the pipeline before `Output`, before a branch and at the end of each list, so that
-  the timing is the same on both sides of a branch and the status is complete.
+  the timing is the same on both sides of a branch and the status is complete;
+* sizes the instruction to the program: register-file address, program-counter and shift-index
+  fields grow beyond the seed program's 6, 8 and 4 bits when a program needs more
+  (`Compiled.addr_w`, `pc_w`, `sh_w`, `Compiled.instr`); the seed's microcode is unchanged.
 
 Pipeline (clock t = issue): t A, B addresses; t+1 operand multiplexers -> multiplier inputs;
 t+2 product; t+3 product window (the shift), C address; t+4 C +- window + rounding bit;

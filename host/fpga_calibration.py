@@ -35,12 +35,13 @@ def register_values(cal):
     from gateware.kalman_program import GYRO_SCALE_DEFAULT
     out = [(f"acc_offset_{a}", _u16(b / ACC_OFFSET_LSB_COUNTS))
            for a, b in zip(("ax", "ay", "az"), cal.acc_bias)]
+    # the yaw gyro's registers serve the gkf program (a seed build keeps them unused)
     out += [(f"gyro_offset_{g}", _u16(b / GYRO_OFFSET_LSB_COUNTS))
-            for g, b in zip(("pitch", "roll"), cal.gyro_bias[:2])]
+            for g, b in zip(("pitch", "roll", "yaw"), cal.gyro_bias)]
     out += [(f"acc_scale_{a}", 0) for a in ("ax", "ay", "az")]
     gyro = _u16(1 / (cal.gyro_counts_per_rad_s * 2 * math.pi) / GYRO_SCALE_LSB_TURN_S)
     out += [(f"gyro_scale_{g}", 0 if abs(gyro - GYRO_SCALE_DEFAULT) <= 1 else gyro)
-            for g in ("pitch", "roll")]
+            for g in ("pitch", "roll", "yaw")]
     return out
 
 

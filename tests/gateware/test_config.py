@@ -86,3 +86,24 @@ def test_arguments_round_trip():
     assert RelayConfig.from_args(p.parse_args([])) == RelayConfig()
     for flag in FLAGS.values():
         assert flag in p.format_help()
+
+
+def test_kalman_program_option():
+    """--kalman [seed|gkf]: bare --kalman is the seed program; the program is in the key, a
+    relay without the datapath keeps its key; an unknown program is a one-line error (exit 2)."""
+    p = argparse.ArgumentParser()
+    RelayConfig.add_arguments(p)
+    bare = RelayConfig.from_args(p.parse_args(["--kalman"]))
+    gkf = RelayConfig.from_args(p.parse_args(["--kalman", "gkf"]))
+    assert (bare.kalman, bare.kalman_program) == (True, "seed")
+    assert (gkf.kalman, gkf.kalman_program) == (True, "gkf") and gkf == RelayConfig(kalman="gkf")
+    assert RelayConfig(kalman=True) == RelayConfig(kalman="seed") == bare
+    assert gkf.key != bare.key and "kalman_program" not in RelayConfig().as_dict()
+    assert RelayConfig(**gkf.as_dict()) == gkf          # the cocotb/JSON round trip
+    with pytest.raises(SystemExit) as e:
+        p.parse_args(["--kalman", "kf"])
+    assert e.value.code == 2
+    with pytest.raises(ConfigError, match="datapath programs"):
+        RelayConfig(kalman="kf")
+    # the fit check uses the program's own cycle bound
+    assert gkf.kalman_cycles > bare.kalman_cycles > 0 == RelayConfig().kalman_cycles

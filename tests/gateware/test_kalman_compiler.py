@@ -59,9 +59,20 @@ def _macs(ops):
     ((kp.CordicWait(),), "without CordicStart"),
     ((kp.CordicStart(kp.Reg("a"), kp.Reg("b"), kp.Reg("c"), kp.Reg("d")),), "CORDIC running"),
     ((kp.CordicStart(kp.Reg("a"), kp.Abs(kp.Reg("b")), kp.Reg("c"), kp.Reg("d")),), "Abs only"),
-    (tuple(kp.Mac(kp.Reg(f"r{k}"), kp.Const(k + 7), ONE, ZERO, 0, 35) for k in range(60)),
+    (tuple(kp.Mac(kp.Reg(f"r{k}"), kp.Const(k + 7), ONE, ZERO, 0, 35) for k in range(130)),
      "register file words"),
 ])
 def test_refused_programs(sample, match):
     with pytest.raises(ValueError, match=match):
         compile_program(kp.Program("bad", (), sample))
+
+
+def test_fields_grow_with_the_program():
+    """A program beyond the seed's 64 words / 256 instructions / 16 shifts gets wider fields;
+    the seed keeps its 6/8/4-bit fields (its microcode is unchanged)."""
+    seed = compile_program(kp.SEED)
+    assert (seed.addr_w, seed.pc_w, seed.sh_w) == (6, 8, 4)
+    ops = tuple(kp.Mac(kp.Reg(f"r{k}"), kp.Const(k + 7), ONE, ZERO, k % 20, 35) for k in range(40))
+    c = compile_program(kp.Program("big", (), ops * 8))
+    assert c.addr_w == 7 and c.pc_w == 9 and c.sh_w == 5
+    assert len(c.init) == 128 and c.instr.size > seed.instr.size

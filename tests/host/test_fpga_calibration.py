@@ -97,7 +97,8 @@ def test_register_values_are_the_offsets_in_q10_6():
     assert regs["acc_offset_ax"] == 511.25 * 64 and regs["acc_offset_ay"] == 513.5 * 64
     assert regs["gyro_offset_pitch"] == round(530.2 * 64) and regs["gyro_offset_roll"] == round(497.9 * 64)
     # nominal scales: 0, the datapath's defaults (which follow the range in force)
-    assert all(regs[k] == 0 for k in regs if "scale" in k) and len(regs) == 10
+    assert regs["gyro_offset_yaw"] == 512 * 64       # for the gkf program
+    assert all(regs[k] == 0 for k in regs if "scale" in k) and len(regs) == 12
 
 
 def test_send_writes_every_register_with_an_acknowledgement():

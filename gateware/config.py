@@ -17,8 +17,10 @@ their own arguments too; the bounds are what the hardware and tools can hold):
                        all; 8192 bytes is 0.7 s of a 115 200 baud line)
   --cmd-fifo-depth N   1 .. 8192 bytes, the PC -> IMU buffer
   --kalman [PROGRAM]   the fixed-point Kalman datapath and its attitude frames, running the
-                       program PROGRAM: "seed" (the thesis's filter; bare --kalman) or "gkf"
-                       (the host's default tilt filter; protocol.attitude.PROGRAMS)
+                       program PROGRAM (protocol.attitude.PROGRAMS): "seed" (the thesis's
+                       filter; bare --kalman), "gkf" (the host's default tilt filter, its
+                       default parameters) or "gkf-atomic" (the same, with the Atomic IMU's
+                       noise figures)
   --max-frame-rate HZ  the highest IMU frame rate the relay must carry, 1 .. 100 000 frames/s;
                        with --kalman each frame, its result and its attitude frame must fit one
                        frame period (an error otherwise)
@@ -58,7 +60,7 @@ STATUS_PERIOD_RANGE = (0.01, 3600)   # s; an hour is beyond any useful health re
 KALMAN_CYCLES_PER_SAMPLE = 231   # result plus the covariance update for the next sample
 # the same bound per datapath program (clocks from a sample's acceptance until the datapath
 # is idle again, its result taken at once; tests/gateware/test_kalman_gkf.py measures gkf's)
-KALMAN_PROGRAM_CYCLES = {"seed": KALMAN_CYCLES_PER_SAMPLE, "gkf": 1200}
+KALMAN_PROGRAM_CYCLES = {"seed": KALMAN_CYCLES_PER_SAMPLE, "gkf": 1200, "gkf-atomic": 1200}
 IMU_BAUD_MARGIN = 0.98           # a real IMU may run slow: the Atomic IMU is 1.4 % slow
 
 FLAGS = {"clk_freq": "--clk-freq", "imu_baud": "--imu-baud", "pc_baud": "--pc-baud",
@@ -224,9 +226,9 @@ class RelayConfig:
         g.add_argument("--kalman", nargs="?", const="seed", choices=PROGRAMS, metavar="PROGRAM",
                        default=None,
                        help="with the fixed-point Kalman datapath: attitude frames follow the "
-                            "IMU frames on the PC stream; PROGRAM: " + " or ".join(PROGRAMS)
-                            + " (the thesis's filter, the default; the host's default tilt "
-                              "filter)")
+                            "IMU frames on the PC stream; PROGRAM: seed (the thesis's filter, "
+                            "the default), gkf (the host's default tilt filter) or gkf-atomic "
+                            "(gkf with the Atomic IMU's noise figures)")
         g.add_argument("--max-frame-rate", metavar="HZ", type=rate,
                        help=f"highest IMU frame rate to carry, frames/s (default "
                             f"{d.max_frame_rate:g}; {rate.range_text}); with --kalman the "

@@ -14,8 +14,10 @@ Differences from the host kernel (the float transcription sim.gkf_reference has 
 ones, and bench.kalman_gkf measures what they cost against the host's filter): no rest
 detection (so no bias measurement at rest and no delayed gyro buffer); the correction
 rotates q and the low-pass states to first order in the (small) tilt correction; dt is the
-counter step over the rate; the parameters are fixed per rate at build time
-(GKF_HW_PARAMS: host.attitude.noise's figures for the Atomic IMU at 1.5 g).
+counter step over the rate; the parameters are fixed per rate at build time: program "gkf"
+with the host's GKF_PARAMS (what host.attitude.GkfTilt(rate) runs: the streaming default,
+suited to MEMS units such as BROAD's), program "gkf-atomic" with host.attitude.noise's figures
+for the Atomic IMU at 1.5 g (drifting analog gyros: the accelerometer trusted within 0.1 s).
 
 Formats (LSB): quaternion, rotation matrix, level-frame acceleration and low-pass states
 2^-30; body accelerations 2^-19 g; rates and biases 2^-30 rad/s; tilt errors and half-angle
@@ -25,19 +27,22 @@ low-pass coefficients 2^-32; CORDIC inputs 2^-19 (accelerations) / 2^-22 (gravit
 import math
 
 from protocol import BODY_ACC, BODY_GYRO, RATES_HZ
-from protocol.attitude import STATUS_PROGRAM_GKF
+from protocol.attitude import program_status
 from protocol.calibration import REG
 
 from .kalman_program import (CORDIC_GAIN, DT_MANT, Abs, Cal, Const, Conv, CordicOut, CordicStart,
                              CordicWait, DEGEN, DivOut, DivStart, DivWait, DtShift, Mac, Out,
                              Output, Program, RateConst, Reg, Scale, Step, UnlessDegen, _cal_reset)
 
-__all__ = ["gkf_program", "GKF", "GKF_HW_PARAMS", "GKF_TILT0", "GKF_BIAS0", "GKF_ACC_MAG_GAIN",
-           "butterworth"]
+__all__ = ["gkf_program", "GKF", "GKF_ATOMIC", "GKF_MEMS_PARAMS", "GKF_ATOMIC_PARAMS",
+           "GKF_PROGRAM_PARAMS", "GKF_TILT0", "GKF_BIAS0", "GKF_ACC_MAG_GAIN", "butterworth"]
 
+# gateware may not import host: tests/gateware/test_kalman_gkf.py holds both tables to it.
+# host.attitude.GKF_PARAMS (the host's default, every rate)
+GKF_MEMS_PARAMS = {hz: dict(gyro_noise=1e-3, bias_walk=5e-5, acc_noise=1.8e-3, acc_tau=3.0)
+                   for hz in RATES_HZ}
 # host.attitude.noise.gkf_params_from_noise(atomic_imu_noise(rate, 1.5)) per protocol.RATES_HZ
-# (gateware may not import host; tests/gateware/test_kalman_gkf.py checks these against it)
-GKF_HW_PARAMS = {
+GKF_ATOMIC_PARAMS = {
     100: dict(gyro_noise=0.0013286, bias_walk=0.00528888, acc_noise=0.000273446, acc_tau=0.103841),
     200: dict(gyro_noise=0.00128224, bias_walk=0.00528888, acc_noise=0.00026079, acc_tau=0.10157),
     250: dict(gyro_noise=0.00127276, bias_walk=0.00528888, acc_noise=0.000258184, acc_tau=0.101093),
@@ -63,8 +68,11 @@ def _pname(i, k):
     return f"p{i}{k}"
 
 
-def gkf_program(params=None, tilt0=GKF_TILT0, bias0=GKF_BIAS0, acc_mag_gain=GKF_ACC_MAG_GAIN):
-    params = GKF_HW_PARAMS if params is None else params
+def gkf_program(params=None, name="gkf", tilt0=GKF_TILT0, bias0=GKF_BIAS0,
+                acc_mag_gain=GKF_ACC_MAG_GAIN):
+    """The gkf program with `params` (per rate: gyro_noise, bias_walk, acc_noise, acc_tau;
+    default GKF_MEMS_PARAMS); `name` one of protocol.attitude.PROGRAMS (its status bits)."""
+    params = GKF_MEMS_PARAMS if params is None else params
     R, one, zero = Reg, Const(1), Const(0)
     per_rate = lambda f: RateConst(tuple(f(params[hz], hz) for hz in RATES_HZ))  # noqa: E731
     bw = {hz: butterworth(params[hz]["acc_tau"], hz) for hz in RATES_HZ}
@@ -159,7 +167,7 @@ def gkf_program(params=None, tilt0=GKF_TILT0, bias0=GKF_BIAS0, acc_mag_gain=GKF_
                  *normalise(["tw", "tx", "ty", "tz"], q)]
     rot = []
     qw, qx, qy, qz = q
-    for name, diag, terms in (("r00", True, (("qy", "qy"), ("qz", "qz"))),
+    for rname, diag, terms in (("r00", True, (("qy", "qy"), ("qz", "qz"))),
                               ("r01", False, ((+1, "qx", "qy"), (-1, "qw", "qz"))),
                               ("r02", False, ((+1, "qx", "qz"), (+1, "qw", "qy"))),
                               ("r10", False, ((+1, "qx", "qy"), (+1, "qw", "qz"))),
@@ -170,12 +178,12 @@ def gkf_program(params=None, tilt0=GKF_TILT0, bias0=GKF_BIAS0, acc_mag_gain=GKF_
                               ("r22", True, (("qx", "qx"), ("qy", "qy")))):
         if diag:
             (u0, v0), (u1, v1) = terms
-            rot += [mac(name, u0, v0, Const(1 << QF), QF - 1, sub=True),
-                    mac(name, u1, v1, name, QF - 1, sub=True)]
+            rot += [mac(rname, u0, v0, Const(1 << QF), QF - 1, sub=True),
+                    mac(rname, u1, v1, rname, QF - 1, sub=True)]
         else:
             (s0, u0, v0), (s1, u1, v1) = terms
-            rot += [mac(name, u0, v0, zero, QF - 1, sub=s0 < 0),
-                    mac(name, u1, v1, name, QF - 1, sub=s1 < 0)]
+            rot += [mac(rname, u0, v0, zero, QF - 1, sub=s0 < 0),
+                    mac(rname, u1, v1, rname, QF - 1, sub=s1 < 0)]
     G = [[f"g{i}{k}" for k in range(3)] for i in range(2)]
     cov = [mac(G[i][k], "dts", f"r{i}{k}", zero, DtShift(23 + QF - GF), sub=True)
            for i in range(2) for k in range(3)]
@@ -291,7 +299,9 @@ def gkf_program(params=None, tilt0=GKF_TILT0, bias0=GKF_BIAS0, acc_mag_gain=GKF_
               for i in range(N_STATES) for k in range(i, N_STATES)]
     reset = (*_cal_reset(), mac("qw", Const(1 << QF), one), *(mac(n, zero, zero) for n in
              ("qx", "qy", "qz", "b0", "b1", "b2", "started", "lpi")), *p_init)
-    return Program("gkf", reset, sample, status=STATUS_PROGRAM_GKF)
+    return Program(name, reset, sample, status=program_status(name))
 
 
-GKF = gkf_program()
+GKF_PROGRAM_PARAMS = {"gkf": GKF_MEMS_PARAMS, "gkf-atomic": GKF_ATOMIC_PARAMS}
+GKF = gkf_program(GKF_MEMS_PARAMS, "gkf")
+GKF_ATOMIC = gkf_program(GKF_ATOMIC_PARAMS, "gkf-atomic")

@@ -276,7 +276,7 @@ def program_named(name):
     """The Program a `--kalman NAME` build runs (protocol.attitude.PROGRAMS)."""
     if name == "seed":
         return SEED
-    if name == "gkf":
-        from .kalman_gkf import GKF
-        return GKF
+    if name in ("gkf", "gkf-atomic"):
+        from .kalman_gkf import GKF, GKF_ATOMIC
+        return GKF if name == "gkf" else GKF_ATOMIC
     raise ValueError(f"no datapath program {name!r}")

@@ -135,13 +135,13 @@ class Analysis:
         return {"t": self.t[k[ok]], "pitch": d.att_pitch[ok] * ANGLE_LSB_RAD,
                 "roll": d.att_roll[ok] * ANGLE_LSB_RAD, "k": k[ok], "program": "+".join(programs)}
 
-    def _host_gkf_like_fpga(self):
+    def _host_gkf_like_fpga(self, program):
         """The host's gkf with the FPGA gkf program's parameters (docs/kalman.md)."""
-        from gateware.kalman_gkf import GKF_HW_PARAMS
+        from gateware.kalman_gkf import GKF_PROGRAM_PARAMS
         from host import attitude
-        rate = min(GKF_HW_PARAMS, key=lambda hz: abs(hz - self.rate_hz))
-        r = attitude.estimate_tilt(self.acc, self.gyr, self.rate_hz, noise=None,
-                                   **GKF_HW_PARAMS[rate])
+        table = GKF_PROGRAM_PARAMS[program]
+        rate = min(table, key=lambda hz: abs(hz - self.rate_hz))
+        r = attitude.estimate_tilt(self.acc, self.gyr, self.rate_hz, noise=None, **table[rate])
         return r.pitch, r.roll
 
     def truth_errors(self):
@@ -175,11 +175,11 @@ class Analysis:
         if self.fpga is not None:
             s["fpga_program"] = prog = self.fpga["program"]
             k = self.fpga["k"]
-            if prog == "gkf":
-                p, r = self._host_gkf_like_fpga()
+            if prog in ("gkf", "gkf-atomic"):
+                p, r = self._host_gkf_like_fpga(prog)
             else:
                 p, r, _ = self.est["seed"] if "seed" in self.est else next(iter(self.est.values()))
-            if prog in ("seed", "gkf"):
+            if prog in ("seed", "gkf", "gkf-atomic"):
                 s[f"fpga_vs_host_{prog}_rms_deg"] = tuple(
                     float(np.sqrt(np.mean(_wrap(a - b) ** 2))) * _DEG
                     for a, b in ((self.fpga["pitch"], p[k]), (self.fpga["roll"], r[k])))
@@ -231,10 +231,10 @@ def format_summary(s, log_name=""):
         lines.append("truth sidecar present, but none of its counters match the decoded frames")
     if s.get("fpga_program"):
         lines.append(f"FPGA Kalman program (attitude frames' status): {s['fpga_program']}")
-    for prog in ("seed", "gkf"):
+    for prog in ("seed", "gkf", "gkf-atomic"):
         if f"fpga_vs_host_{prog}_rms_deg" in s:
             p, r = s[f"fpga_vs_host_{prog}_rms_deg"]
-            what = "seed filter" if prog == "seed" else "gkf (the program's parameters)"
+            what = "seed filter" if prog == "seed" else f"gkf (the {prog} program's parameters)"
             lines.append(f"FPGA Kalman vs host {what}, RMS (deg): pitch {p:.3f}  roll {r:.3f}")
     return "\n".join(lines)
 

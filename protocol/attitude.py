@@ -19,7 +19,8 @@ from .wire import COUNTER_MODULO, FRAME_END, FrameError
 __all__ = [
     "ATT_START", "ATT_END", "ATT_LEN", "ANGLE_LSB_RAD", "BIAS_LSB_RAD_S",
     "STATUS_PITCH_DEGENERATE", "STATUS_ROLL_DEGENERATE", "STATUS_GAP", "STATUS_SATURATED",
-    "STATUS_CALIB_WRITTEN", "STATUS_PROGRAM_GKF", "PROGRAMS", "program_of",
+    "STATUS_CALIB_WRITTEN", "STATUS_PROGRAM_SHIFT", "STATUS_PROGRAM_MASK", "PROGRAMS", "program_status",
+    "program_of",
     "Attitude", "crc16_ccitt", "encode_attitude", "decode_attitude",
 ]
 
@@ -34,13 +35,21 @@ STATUS_ROLL_DEGENERATE = 1 << 1
 STATUS_GAP = 1 << 2                # IMU counter skipped before this frame
 STATUS_SATURATED = 1 << 3          # an internal value saturated in this update
 STATUS_CALIB_WRITTEN = 1 << 4      # a calibration register was written since the previous frame
-STATUS_PROGRAM_GKF = 1 << 5        # computed by the "gkf" datapath program (clear: "seed")
-PROGRAMS = ("seed", "gkf")         # the datapath programs a --kalman build can run
+# bits 5-6: the index in PROGRAMS of the datapath program that computed the frame
+STATUS_PROGRAM_SHIFT = 5
+STATUS_PROGRAM_MASK = 0x3 << STATUS_PROGRAM_SHIFT
+PROGRAMS = ("seed", "gkf", "gkf-atomic")   # the datapath programs a --kalman build can run
+
+
+def program_status(name):
+    """The status bits every attitude frame of program `name` carries."""
+    return PROGRAMS.index(name) << STATUS_PROGRAM_SHIFT
 
 
 def program_of(status):
-    """The datapath program ("seed" or "gkf") that produced an attitude frame's status."""
-    return "gkf" if status & STATUS_PROGRAM_GKF else "seed"
+    """The datapath program that produced an attitude frame ("program 3": none defined)."""
+    k = (status & STATUS_PROGRAM_MASK) >> STATUS_PROGRAM_SHIFT
+    return PROGRAMS[k] if k < len(PROGRAMS) else f"program {k}"
 
 
 @dataclass(frozen=True)

@@ -89,9 +89,11 @@ def attitude_summary(imu_bytes, pc_bytes, sc, truth):
     mismatches = sum(f != model[i] for f, i in zip(fpga, idx))
     pitch = pc.att_pitch.astype(np.float64) * ANGLE_LSB_RAD
     roll = pc.att_roll.astype(np.float64) * ANGLE_LSB_RAD
-    if program == "gkf":
+    if program != "seed":
+        from gateware.kalman_gkf import GKF_PROGRAM_PARAMS
         from sim.gkf_reference import gkf_float
-        fp, fr, _, _, _ = gkf_float(imu.samples, rate_index, sens_index, counters=counters)
+        fp, fr, _, _, _ = gkf_float(imu.samples, rate_index, sens_index, counters=counters,
+                                    params=GKF_PROGRAM_PARAMS[program])
     else:
         fp, fr, _, _ = float_reference(imu.samples, rate_index, sens_index,
                                        seed_axis=seed_axis_dt(np.array(_steps(counters)) / sc.rate))

@@ -12,7 +12,7 @@ import math
 
 import numpy as np
 
-from gateware.kalman_gkf import GKF_ACC_MAG_GAIN, GKF_BIAS0, GKF_HW_PARAMS, GKF_TILT0, butterworth
+from gateware.kalman_gkf import GKF_ACC_MAG_GAIN, GKF_BIAS0, GKF_MEMS_PARAMS, GKF_TILT0, butterworth
 from gateware.kalman_program import ACC_SCALE_DEFAULT, GYRO_SCALE_DEFAULT
 from protocol import BODY_ACC, BODY_GYRO, COUNTER_MODULO, RATES_HZ
 from protocol.calibration import (ACC_SCALE_LSB_G, GYRO_SCALE_LSB_TURN_S, N_REGISTERS, REG,
@@ -55,7 +55,7 @@ class GkfFloat:
     (gravity (3,), bias (3,), degenerate)."""
 
     def __init__(self, rate_hz=300, params=None, acc_min_g=REG_RESET[REG["acc_min"]] * 2.0 ** -12):
-        p = (params or GKF_HW_PARAMS)[rate_hz]
+        p = (params or GKF_MEMS_PARAMS)[rate_hz]
         self.dt = 1.0 / rate_hz
         self.qg = p["gyro_noise"] ** 2 * self.dt
         self.qb = p["bias_walk"] ** 2 * self.dt
@@ -124,7 +124,8 @@ class GkfFloat:
 def gkf_float(raw, rate_index=3, sensitivity_index=0, regs=None, counters=None, params=None):
     """The gkf program in float on raw counts (N, 6): (pitch, roll, bias_pitch, bias_roll,
     gravity (N, 3)) in rad and rad/s. counters: the frames' counters (default 0, 1, ...);
-    params: per rate, as gateware.kalman_gkf.GKF_HW_PARAMS (the default)."""
+    params: per rate, as gateware.kalman_gkf.GKF_MEMS_PARAMS (the default, program "gkf") or
+    GKF_ATOMIC_PARAMS ("gkf-atomic")."""
     acc, gyr = counts_to_si(raw, sensitivity_index, regs)
     regs = [REG_RESET[a] for a in range(N_REGISTERS)] if regs is None else regs
     f = GkfFloat(RATES_HZ[rate_index], params, acc_min_g=regs[REG["acc_min"]] * 2.0 ** -12)

@@ -9,12 +9,14 @@ resampled to 300 Hz and converted to the unit's raw counts at 6 g (sim.broad_cou
 unit's scales, 10-bit rounding, saturation). Each program then runs on those counts with the
 calibration registers at reset (the unit's default scales, mid-scale zeros): the bit-exact
 model (gateware.kalman_model) and its float transcription (sim.kalman_reference for seed,
-sim.gkf_reference for gkf). The host's gkf (host.attitude) runs on the same counts converted
-back to SI: "host gkf, program's parameters" (GKF_HW_PARAMS, rest detection on) and "host
-default" (estimate_tilt's defaults: noise terms from the data, sensor="atomic-imu"). Errors:
+sim.gkf_reference for gkf and gkf-atomic). The host's gkf (host.attitude) runs on the same
+counts converted back to SI with each program's parameters (rest detection on: the host's
+whole filter) and as estimate_tilt's default for this unit (sensor="atomic-imu"). Errors:
 inclination (angle between estimated and true "up"), RMS over BROAD's `movement` samples with
-a valid optical reference, "up" rebuilt from pitch and roll for every row (the datapath sends
-only those); model - float: RMS of the pitch and roll differences over all samples. --write
+a valid optical reference; the seed program's "up" is rebuilt from its pitch and roll (all it
+has; it cannot represent the sensor upside down), the gkf programs' is their gravity estimate
+(the model's registers gx, gy, gz; the attitude frame carries its pitch and roll); model -
+float: RMS of the pitch and roll differences over all samples. --write
 replaces the "Datapath programs on BROAD in counts" section of docs/BENCHMARKS.md.
 """
 import argparse
@@ -27,7 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from bench.broad import ATTRIBUTION, default_data_dir, load
-from gateware.kalman_gkf import GKF, GKF_HW_PARAMS, gkf_program
+from gateware.kalman_gkf import GKF, GKF_ATOMIC, GKF_PROGRAM_PARAMS
 from gateware.kalman_model import KalmanModel
 from gateware.kalman_program import SEED
 from host.attitude import estimate_tilt, gravity_from_angles, inclination_error, up_from_quaternion
@@ -76,21 +78,21 @@ def evaluate(raw, up, mask, rate_index, sens):
     out["seed float (sim.kalman_reference)"] = (angles(fp, fr), None)
     acc_g, gyr = counts_to_si(raw, sens)
     acc = acc_g * STANDARD_GRAVITY
-    # the host's default, its noise terms from the data; the same parameters for a gkf program
-    t = estimate_tilt(acc, gyr, rate, sensor="atomic-imu")
-    data_params = {k: t.params[k] for k in ("gyro_noise", "bias_walk", "acc_noise", "acc_tau")}
-    for label, params in (("", GKF_HW_PARAMS), (", the data's parameters",
-                                                {hz: data_params for hz in RATES_HZ})):
-        prog = GKF if not label else gkf_program(params)
+    for prog in (GKF, GKF_ATOMIC):
+        params = GKF_PROGRAM_PARAMS[prog.name]
         mp, mr, mg = run_model(prog, raw, rate_index, sens)
         fp, fr, _, _, fg = gkf_float(raw, rate_index, sens, params=params)
-        out[f"gkf fixed point{label} (model = gateware)"] = (
+        out[f"{prog.name} fixed point (model = gateware)"] = (
             score(mg), max(rms_deg(mp, fp), rms_deg(mr, fr)))
-        out[f"gkf float{label} (sim.gkf_reference)"] = (score(fg), None)
-        if not label:
-            h = estimate_tilt(acc, gyr, rate, noise=None, **GKF_HW_PARAMS[rate])
-            out["host gkf, the program's parameters"] = (score(h.gravity), None)
-    out["host default (noise terms from the data, sensor=\"atomic-imu\")"] = (score(t.gravity), None)
+        out[f"{prog.name} float (sim.gkf_reference)"] = (score(fg), None)
+        h = estimate_tilt(acc, gyr, rate, noise=None, **params[rate])
+        out[f"host gkf with {prog.name}'s parameters (rest detection on)"] = (score(h.gravity), None)
+    t = estimate_tilt(acc, gyr, rate)
+    out["host default, estimate_tilt(acc, gyr, rate) (noise terms from the data, else GKF_PARAMS)"] = (
+        score(t.gravity), None)
+    t = estimate_tilt(acc, gyr, rate, sensor="atomic-imu")
+    out["host default, sensor=\"atomic-imu\" (noise terms from the data, else the unit's)"] = (
+        score(t.gravity), None)
     return out
 
 
@@ -149,9 +151,11 @@ def markdown(bcols, info, scols, command, sim_seconds):
              "roll yaw): " + "; ".join(f"{s} {n} ({' '.join(str(int(c)) for c in cl)})"
                                        for s, n, cl in info) + ".", "",
              "Inclination error against BROAD's optical reference (deg, RMS over `movement`; "
-             "\"up\" rebuilt from pitch and roll, as the attitude frames carry them), and the "
-             "fixed-point model's RMS difference from its float transcription on the same counts "
-             "(pitch or roll, whichever is larger, worst trial):", ""]
+             "seed: \"up\" rebuilt from its pitch and roll, which cannot represent the sensor "
+             "upside down (trial 02 is, a third of the time); gkf programs: their gravity "
+             "estimate), and the fixed-point model's RMS difference from its float "
+             "transcription on the same counts (pitch or roll, whichever is larger, worst "
+             "trial):", ""]
     lines += table(bcols)
     if scols:
         lines += ["", f"The project's simulated Atomic IMU (`sim.motion` + `sim.sensor`, 1.5 g, "

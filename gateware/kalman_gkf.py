@@ -68,6 +68,50 @@ def _pname(i, k):
     return f"p{i}{k}"
 
 
+def _fold_shifts(reset, sample):
+    """Fewer product shifts (a smaller product-window multiplexer): an op with a constant
+    factor takes the next shift that an op of two registers needs anyway, its constant scaled
+    by the difference. rnd(a * c * 2^j, s + j) == rnd(a * c, s): results are bit-identical."""
+    def walk(ops):
+        for op in ops:
+            if isinstance(op, UnlessDegen):
+                yield from walk(op.ops)
+            elif isinstance(op, Mac):
+                yield op
+
+    def const(x):
+        return isinstance(x, (Const, RateConst))
+
+    fixed = {0}
+    for op in walk(reset + sample):
+        if isinstance(op.shift, DtShift):
+            fixed |= {op.shift.base, op.shift.base + 1}
+        elif not (const(op.a) or const(op.b)):
+            fixed.add(op.shift)
+    lim = 1 << 34
+
+    def scale(x, j):
+        if isinstance(x, Const):
+            return Const(x.value << j) if abs(x.value << j) < lim else None
+        vals = tuple(v << j for v in x.values)
+        return RateConst(vals) if all(abs(v) < lim for v in vals) else None
+
+    def fold(op):
+        if isinstance(op, UnlessDegen):
+            return UnlessDegen(tuple(fold(o) for o in op.ops))
+        if not isinstance(op, Mac) or isinstance(op.shift, DtShift) or op.shift in fixed:
+            return op
+        for s in sorted(x for x in fixed if x > op.shift):
+            for field in ("b", "a"):
+                x = getattr(op, field)
+                y = scale(x, s - op.shift) if const(x) else None
+                if y is not None:
+                    return Mac(op.dst, y if field == "a" else op.a, y if field == "b" else op.b,
+                               op.c, s, op.width, op.sub, op.zero_if_degen)
+        return op
+    return tuple(fold(o) for o in reset), tuple(fold(o) for o in sample)
+
+
 def gkf_program(params=None, name="gkf", tilt0=GKF_TILT0, bias0=GKF_BIAS0,
                 acc_mag_gain=GKF_ACC_MAG_GAIN):
     """The gkf program with `params` (per rate: gyro_noise, bias_walk, acc_noise, acc_tau;
@@ -125,11 +169,11 @@ def gkf_program(params=None, name="gkf", tilt0=GKF_TILT0, bias0=GKF_BIAS0,
     acc = [mac(f"a{j}", Conv(ch, sg < 0, REG["acc_offset_ax"] + ch),
                Scale(REG["acc_scale_ax"] + ch, False), zero, 8, 24)
            for j, (ch, sg) in enumerate(BODY_ACC)]
-    c2pi = round(2 * math.pi * 2 ** 31)
+    c2pi = round(2 * math.pi * 2 ** 30)
     rates = []
     for k, ((ch, sg), (off, sc)) in enumerate(zip(BODY_GYRO, gyro_regs)):
         rates += [mac(f"wt{k}", Conv(ch, sg < 0, off), Scale(sc, True), zero, 0, 35),
-                  mac(f"nwb{k}", f"wt{k}", Const(c2pi), f"b{k}", 31, sub=True)]   # b - w
+                  mac(f"nwb{k}", f"wt{k}", Const(c2pi), f"b{k}", 30, sub=True)]   # b - w
     front = [mac("dts", Step(), dtm), *acc,
              CordicStart(Abs(R("a2")), R("a0"), Abs(R("a0")), R("a1")),   # |(z, x)|, |(x, y)|
              *rates,
@@ -284,8 +328,8 @@ def gkf_program(params=None, name="gkf", tilt0=GKF_TILT0, bias0=GKF_BIAS0,
            CordicWait(), mac("o1", CordicOut(0, "mag"), one), mac("o2", CordicOut(1, "mag"), one),
            CordicStart(R("o1"), R("kgx"), R("o2"), R("kgy")),
            # biases: 2^-30 rad/s -> 2^-16 turn/s (pitch: y, roll: x)
-           mac(Out(2), "b1", Const(round(2 ** 26 / (2 * math.pi))), zero, 40, 16),
-           mac(Out(3), "b0", Const(round(2 ** 26 / (2 * math.pi))), zero, 40, 16),
+           mac(Out(2), "b1", Const(round(2 ** 24 / (2 * math.pi))), zero, 38, 16),
+           mac(Out(3), "b0", Const(round(2 ** 24 / (2 * math.pi))), zero, 38, 16),
            CordicWait(),
            mac(Out(0), CordicOut(0, "ang"), one, zero, 16, 16),
            mac(Out(1), CordicOut(1, "ang"), one, zero, 16, 16),
@@ -299,6 +343,7 @@ def gkf_program(params=None, name="gkf", tilt0=GKF_TILT0, bias0=GKF_BIAS0,
               for i in range(N_STATES) for k in range(i, N_STATES)]
     reset = (*_cal_reset(), mac("qw", Const(1 << QF), one), *(mac(n, zero, zero) for n in
              ("qx", "qy", "qz", "b0", "b1", "b2", "started", "lpi")), *p_init)
+    reset, sample = _fold_shifts(reset, sample)
     return Program(name, reset, sample, status=program_status(name))
 
 

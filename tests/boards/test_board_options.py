@@ -24,6 +24,7 @@ OPTIONS = [     # (flags, RelayConfig fields, the relay modules they change)
     (["--cmd-fifo-depth", "32"], {"cmd_fifo_depth": 32}, {"cmd_fifo"}),
     (["--max-frame-rate", "250"], {"max_frame_rate": 250}, set()),     # a check, no logic
     (["--kalman"], {"kalman": True}, KALMAN_MODULES),
+    (["--kalman", "gkf"], {"kalman": "gkf"}, KALMAN_MODULES),
 ]
 
 
@@ -47,7 +48,8 @@ def xupv2p_default(tmp_path_factory):
     return relay_modules(v.read_text(), BOARD_RELAY)
 
 
-@pytest.mark.parametrize("flags, fields, changes", OPTIONS, ids=[o[0][0] for o in OPTIONS])
+@pytest.mark.parametrize("flags, fields, changes", OPTIONS, ids=[" ".join(o[0][:2]) if o[0][-1] == "gkf"
+                                                                 else o[0][0] for o in OPTIONS])
 def test_xupv2p_plan_honours_option(flags, fields, changes, xupv2p_default, tmp_path, capsys):
     out, v = _plan(tmp_path, "xupv2p", *flags)
     summary = json.loads(capsys.readouterr().out)

@@ -60,7 +60,7 @@ STATUS_PERIOD_RANGE = (0.01, 3600)   # s; an hour is beyond any useful health re
 KALMAN_CYCLES_PER_SAMPLE = 231   # result plus the covariance update for the next sample
 # the same bound per datapath program (clocks from a sample's acceptance until the datapath
 # is idle again, its result taken at once; tests/gateware/test_kalman_gkf.py measures gkf's)
-KALMAN_PROGRAM_CYCLES = {"seed": KALMAN_CYCLES_PER_SAMPLE, "gkf": 1200, "gkf-atomic": 1200}
+KALMAN_PROGRAM_CYCLES = {"seed": KALMAN_CYCLES_PER_SAMPLE, "gkf": 1250, "gkf-atomic": 1250}
 IMU_BAUD_MARGIN = 0.98           # a real IMU may run slow: the Atomic IMU is 1.4 % slow
 
 FLAGS = {"clk_freq": "--clk-freq", "imu_baud": "--imu-baud", "pc_baud": "--pc-baud",

@@ -51,6 +51,7 @@ GKF_ATOMIC_PARAMS = {
 GKF_TILT0, GKF_BIAS0, GKF_ACC_MAG_GAIN = 0.1, 0.01, 5.0     # host GKF_PARAMS
 
 QF, AF, WF, TF, PF, KF, GF, CF, OF = 30, 19, 30, 32, 37, 30, 38, 32, 22
+QX = 12                         # extra fraction bits of the process-noise accumulators
 N_STATES = 5
 
 
@@ -124,8 +125,10 @@ def gkf_program(params=None, name="gkf", tilt0=GKF_TILT0, bias0=GKF_BIAS0,
                           for j in range(4))
     init_s1 = RateConst(tuple(round((1 - bw[hz][0]) * 2 ** CF) for hz in RATES_HZ))
     init_s2 = RateConst(tuple(round((bw[hz][0] - bw[hz][3]) * 2 ** CF) for hz in RATES_HZ))
-    qg = per_rate(lambda p, hz: round(p["gyro_noise"] ** 2 / hz * 2 ** PF))
-    qb = per_rate(lambda p, hz: round(p["bias_walk"] ** 2 / hz * 2 ** PF))
+    # process noise per frame period with QX extra fraction bits: P (2^-37) cannot hold a
+    # bias_walk^2 dt of ~1 LSB, so its increments are sigma-delta accumulated (below)
+    qg = per_rate(lambda p, hz: round(p["gyro_noise"] ** 2 / hz * 2 ** (PF + QX)))
+    qb = per_rate(lambda p, hz: round(p["bias_walk"] ** 2 / hz * 2 ** (PF + QX)))
     r_min = {hz: params[hz]["acc_noise"] ** 2 * hz * 2 ** PF for hz in RATES_HZ}
     r0 = per_rate(lambda p, hz: round(r_min[hz]))
     # the gains' divisor: 2^NK <= every R, so NK / S < 1 fits the divider's quotient
@@ -245,8 +248,11 @@ def gkf_program(params=None, name="gkf", tilt0=GKF_TILT0, bias0=GKF_BIAS0,
         else:
             cov += [mac("p01", G[0][k], f"e1{k}", "p01", GF) for k in range(3)]
             cov += [mac("p01", G[1][k], f"e0{k}", "p01", GF) for k in range(3)]
-    cov += [mac("p00", Step(), qg, "p00"), mac("p11", Step(), qg, "p11"),
-            *(mac(_pname(k, k), Step(), qb, _pname(k, k)) for k in range(2, 5))]
+    for acc_, q_, diag in (("qga", qg, (0, 1)), ("qba", qb, (2, 3, 4))):
+        # acc += Step q; inc = rnd(acc, QX); acc -= inc 2^QX: the increments average q exactly
+        cov += [mac(acc_, Step(), q_, acc_), mac(f"{acc_}i", acc_, one, zero, QX),
+                mac(acc_, f"{acc_}i", Const(1 << QX), acc_, 0, sub=True),
+                *(mac(_pname(k, k), f"{acc_}i", one, _pname(k, k)) for k in diag)]
 
     # --- accelerometer update ------------------------------------------------------------------
     meas = []
@@ -342,7 +348,7 @@ def gkf_program(params=None, name="gkf", tilt0=GKF_TILT0, bias0=GKF_BIAS0,
                                       if i == k else 0), one)
               for i in range(N_STATES) for k in range(i, N_STATES)]
     reset = (*_cal_reset(), mac("qw", Const(1 << QF), one), *(mac(n, zero, zero) for n in
-             ("qx", "qy", "qz", "b0", "b1", "b2", "started", "lpi")), *p_init)
+             ("qx", "qy", "qz", "b0", "b1", "b2", "started", "lpi", "qga", "qba")), *p_init)
     reset, sample = _fold_shifts(reset, sample)
     return Program(name, reset, sample, status=program_status(name))
 

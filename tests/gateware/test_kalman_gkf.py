@@ -91,11 +91,10 @@ def angle_err_deg(res, col, ref):
 
 
 @pytest.mark.parametrize("rate_index,sens,program,bound", [
-    (3, 0, GKF_ATOMIC, (0.01, 0.004)), (3, 0, GKF, (0.01, 0.004)), (0, 1, GKF, (0.03, 0.006))])
+    (3, 0, GKF_ATOMIC, (0.01, 0.004)), (3, 0, GKF, (0.01, 0.004)), (0, 1, GKF, (0.01, 0.004))])
 def test_model_follows_float(rate_index, sens, program, bound):
     """The fixed-point program against its float transcription on the same counts (max, RMS
-    deg): the int16 output rounding plus a few 1e-3 deg; at 100 Hz the gkf table's 3 s
-    low-pass amplifies its states' rounding (docs/kalman.md, gkf error budget)."""
+    deg): the int16 output rounding plus a few 1e-3 deg (docs/kalman.md, gkf error budget)."""
     raw = motion_counts(1200, RATES_HZ[rate_index], seed=2)
     res = run_model(raw, rate_index, sens, program=program)
     fp, fr, *_ = gkf_float(raw, rate_index, sens, params=GKF_PROGRAM_PARAMS[program.name])

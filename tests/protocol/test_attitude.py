@@ -63,3 +63,14 @@ def test_units():
     att = Attitude(0, 16384, -8192, 0, 0, 0)
     assert att.pitch_rad == pytest.approx(math.pi / 2) and att.roll_rad == pytest.approx(-math.pi / 4)
     assert ANGLE_LSB_RAD * 65536 == pytest.approx(2 * math.pi)
+
+
+def test_program_bits_name_the_datapath_program():
+    from protocol.attitude import (PROGRAMS, STATUS_CALIB_WRITTEN, STATUS_PROGRAM_MASK,
+                                   program_of, program_status)
+    for name in PROGRAMS:
+        st = program_status(name) | STATUS_CALIB_WRITTEN
+        assert program_of(st) == name and st & ~STATUS_PROGRAM_MASK == STATUS_CALIB_WRITTEN
+    assert program_of(0) == "seed" and program_of(3 << 5) == "program 3"
+    frame = encode_attitude(Attitude(7, 1, 2, 3, 4, program_status("gkf")))
+    assert decode_attitude(frame).program == "gkf"

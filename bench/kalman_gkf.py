@@ -130,12 +130,12 @@ def sim_rows(seconds):
 def table(cols):
     names = list(cols)
     rows = list(next(iter(cols.values())))
-    lines = ["| program / filter | " + " | ".join(names) + " | mean | model - float RMS (worst) |",
+    lines = ["| program / filter | " + " | ".join(names) + " | mean | model - float RMS, per column (deg) |",
              "|---" * (len(names) + 3) + "|"]
     for r in rows:
         e = [cols[c][r][0] for c in names]
         d = [cols[c][r][1] for c in names]
-        dd = f"{max(d):.4f} deg" if d[0] is not None else ""
+        dd = " / ".join(f"{v:.4f}" for v in d) if d[0] is not None else ""
         lines.append(f"| {r} | " + " | ".join(f"{v:.2f}" for v in e) + f" | **{np.mean(e):.2f}** | {dd} |")
     return lines
 
@@ -154,7 +154,7 @@ def markdown(bcols, info, scols, command, sim_seconds):
              "seed: \"up\" rebuilt from its pitch and roll, which cannot represent the sensor "
              "upside down (trial 02 is, a third of the time); gkf programs: their gravity "
              "estimate), and the fixed-point model's RMS difference from its float "
-             "transcription on the same counts (pitch or roll, whichever is larger, worst "
+             "transcription on the same counts (pitch or roll, whichever is larger; per "
              "trial):", ""]
     lines += table(bcols)
     if scols:

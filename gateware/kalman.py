@@ -210,7 +210,8 @@ class KalmanDatapath(wiring.Component):
         w = kp.MUL_W
         prod = Signal(signed(2 * w))
         m.d.sync += prod.eq(st.ma * st.mb)
-        win_c, rbit_c, win, rbit = Signal(signed(w + 3)), Signal(), Signal(signed(w + 3)), Signal()
+        ww = kp.WINDOW_W
+        win_c, rbit_c, win, rbit = Signal(signed(ww)), Signal(), Signal(signed(ww)), Signal()
         with m.Switch(ctl[3].sh):
             for idx, sh in enumerate(self.compiled.shifts):
                 with m.Case(idx):

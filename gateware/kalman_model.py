@@ -58,7 +58,9 @@ def cordic_vector(x, y, iterations=CORDIC_ITERATIONS, guard=CORDIC_GUARD, table=
 
 
 def divide(n, d, frac):
-    """trunc(n * 2**frac / d) for d > 0; |n| >= d saturates to +-(2**frac - 1)."""
+    """trunc(n * 2**frac / d) for d > 0; |n| >= d saturates to +-(2**frac - 1). The serial
+    divider takes d as an unsigned MUL_W-bit word: d <= 0 reads as d + 2**MUL_W."""
+    d &= (1 << kp.MUL_W) - 1
     m = abs(n)
     q = (1 << frac) - 1 if m >= d else (m << frac) // d
     return -q if n < 0 else q
@@ -210,11 +212,17 @@ class KalmanModel:
         else:
             raise TypeError(f"not a destination: {d!r}")
 
+        wtop = 1 << (kp.WINDOW_W - 1)
+
         def mac():
             if zd and self.degen:
                 store(0)
                 return
-            p = rnd(a() * b(), shift())
+            q, k = a() * b(), shift()
+            w = q >> k                          # the product window, kept to WINDOW_W bits
+            if not -wtop <= w < wtop:
+                w = (w + wtop) % (2 * wtop) - wtop
+            p = w + ((q >> (k - 1)) & 1 if k else 0)   # = rnd(q, k) inside the window
             v, s = sat(c() - p if sub else c() + p, width)
             self.sat_flag |= s
             store(v)

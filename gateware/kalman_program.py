@@ -32,7 +32,7 @@ from .cordic import atan_table, cordic_gain
 __all__ = ["Reg", "Const", "RateConst", "Cal", "Conv", "Scale", "Step", "CordicOut", "DivOut",
            "Abs", "Out", "DEGEN", "DtShift", "Mac", "CordicStart", "CordicWait", "DivStart",
            "DivWait", "Output", "UnlessDegen", "Program", "seed_program", "SEED", "program_named",
-           "MUL_W", "WIDTHS", "STEP_MAX", "DIV_FRAC", "CORDIC_WIDTH", "CORDIC_ITERATIONS",
+           "MUL_W", "WINDOW_W", "WIDTHS", "STEP_MAX", "DIV_FRAC", "CORDIC_WIDTH", "CORDIC_ITERATIONS",
            "CORDIC_GUARD", "ANGLE_FRAC", "ATAN_TABLE", "CORDIC_GAIN", "DT_EXTRA", "DT_MANT",
            "ACC_SCALE_DEFAULT", "GYRO_SCALE_DEFAULT"]
 
@@ -171,6 +171,7 @@ class Program:
 
 # --- the datapath's fixed formats -------------------------------------------------------
 MUL_W = 35                      # multiplier operands and register file words, signed
+WINDOW_W = MUL_W + 3            # the product window rnd(a * b, shift) is kept to this many bits
 WIDTHS = (16, 24, 32, 35)       # widths a result saturates to
 STEP_MAX = 255                  # a longer counter gap is predicted as 255 frame periods
 DIV_FRAC = 34

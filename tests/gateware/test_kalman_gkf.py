@@ -153,3 +153,40 @@ def test_broad_in_counts_model_within_0_05_deg_of_float():
                                params=GKF_PROGRAM_PARAMS[program.name])
         for col, ref in ((1, fp), (2, fr)):
             assert np.sqrt(np.mean(angle_err_deg(res, col, ref) ** 2)) < 0.05
+
+
+def test_window_overflow_and_nonpositive_divisor_match_the_gateware():
+    """What hostile data can drive a program to: a product window beyond WINDOW_W bits and a
+    divisor <= 0. The model follows the datapath there too (found on Verilator with the gkf
+    program on random counts)."""
+    import gateware.kalman_program as kp
+    one, zero, R = kp.Const(1), kp.Const(0), kp.Reg
+    big = (1 << 34) - 1
+    sample = (kp.Mac(R("w"), kp.Const(big), kp.Const(big), zero, 3, 35),
+              kp.Mac(kp.Out(0), R("w"), one, zero, 19, 16),
+              kp.Mac(R("v"), kp.Const(-big), kp.Const(big // 3), kp.Const(12345), 30, 35),
+              kp.Mac(kp.Out(1), R("v"), one, zero, 19, 16),
+              kp.Mac(R("n"), kp.Step(), kp.Const(-3), zero, 0, 35),
+              kp.DivStart(kp.Const(5), R("n")), kp.DivWait(),
+              kp.Mac(kp.Out(2), kp.DivOut(), one, zero, 20, 16),
+              kp.DivStart(kp.Const(-7), R("z")), kp.DivWait(),
+              kp.Mac(kp.Out(3), kp.DivOut(), one, zero, 20, 16), kp.Output())
+    prog = kp.Program("seed", (kp.Mac(R("z"), zero, zero, zero, 0, 35),), sample)
+    raw = np.full((3, 6), 512)
+    m = KalmanModel(3, 0, program=prog)
+    sw = [m.step(n, row) for n, row in enumerate(raw.tolist())]
+    dut = KalmanDatapath(prog)
+    hw = []
+
+    async def tb(ctx):
+        ctx.set(dut.o.ready, 1)
+        for n, row in enumerate(raw.tolist()):
+            p, _ = await transact(ctx, dut, {"counter": n, "gap": False, **dict(zip(CHANNELS, row))})
+            hw.append((p.counter, p.pitch, p.roll, p.pitch_bias, p.roll_bias, p.status))
+            await ctx.tick()
+
+    sim = Simulator(dut)
+    sim.add_clock(1e-6)
+    sim.add_testbench(tb)
+    sim.run()
+    assert hw == sw

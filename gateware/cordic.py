@@ -3,6 +3,7 @@ import math
 
 from amaranth import Array, Const, Module, Mux, Signal, signed, unsigned
 from amaranth.lib import data, stream, wiring
+from amaranth.lib.memory import Memory
 from amaranth.lib.wiring import In, Out
 
 __all__ = ["CordicVectoring", "CordicVectoringPair", "atan_table", "cordic_gain"]
@@ -94,10 +95,14 @@ class CordicVectoringPair(wiring.Component):
     """Two independent vectoring CORDICs sharing one shifter pair and one adder set.
 
     Each iteration is split into two pipeline stages (shift, then add) and the two vectors
-    take turns, so each stage holds half the logic depth of `CordicVectoring` while both
-    results are ready after 2 * iterations + 2 clocks, as long as two sequential passes.
-    Input `i`: {x0, y0, x1, y1}; output `o`: {magnitude0, angle0, magnitude1, angle1}; same
-    arithmetic, bit for bit, as `CordicVectoring` on each vector.
+    take turns, so both results are ready after 2 * iterations + 2 clocks, as long as two
+    sequential passes. The two vectors' words rotate through two register sets instead of
+    being selected by lane multiplexers: the shifters always read `front`, the adders always
+    update `back` (the vector shifted the clock before) into `front`, and `back` takes
+    `front`. The atan table is a small ROM read one clock ahead. Input `i`: {x0, y0, x1, y1};
+    output `o`: {magnitude0, angle0, magnitude1, angle1} and `raw0`, `raw1` (the final x with
+    its `guard` fraction bits: magnitude = round(raw / 2**guard)); same arithmetic, bit for
+    bit, as `CordicVectoring` on each vector.
     """
 
     def __init__(self, width=26, iterations=22, guard=3, angle_bits=32):
@@ -105,63 +110,73 @@ class CordicVectoringPair(wiring.Component):
         self.width, self.iterations, self.guard, self.angle_bits = width, iterations, guard, angle_bits
         self.table = atan_table(iterations, angle_bits)
         sw = signed(width)
+        iw = width + 2 + guard
         super().__init__({
             "i": In(stream.Signature(data.StructLayout({"x0": sw, "y0": sw, "x1": sw, "y1": sw}))),
             "o": Out(stream.Signature(data.StructLayout({
                 "magnitude0": unsigned(width + 1), "angle0": signed(angle_bits),
-                "magnitude1": unsigned(width + 1), "angle1": signed(angle_bits)}))),
+                "magnitude1": unsigned(width + 1), "angle1": signed(angle_bits),
+                "raw0": signed(iw), "raw1": signed(iw)}))),
         })
 
     def elaborate(self, platform):
         m = Module()
-        iw = self.width + 2 + self.guard
-        x = [Signal(signed(iw), name=f"x{k}") for k in range(2)]
-        y = [Signal(signed(iw), name=f"y{k}") for k in range(2)]
-        z = [Signal(signed(self.angle_bits), name=f"z{k}") for k in range(2)]
-        n = Signal(range(self.iterations + 1))
-        lane = Signal()              # vector in the shift stage this clock
+        iw, g, ab = self.width + 2 + self.guard, self.guard, self.angle_bits
+        fx, fy, fz = (Signal(signed(w), name=f"front_{v}") for v, w in (("x", iw), ("y", iw), ("z", ab)))
+        bx, by, bz = (Signal(signed(w), name=f"back_{v}") for v, w in (("x", iw), ("y", iw), ("z", ab)))
+        n = Signal(range(self.iterations + 1), init=self.iterations)   # atan[n] = 0 at rest
+        ph = Signal()                # 0: front holds vector 0 (shifted this clock)
         busy = Signal()
-        s2_valid = Signal()          # the add stage holds lane ~lane's shifted values
         xs, ys = Signal(signed(iw)), Signal(signed(iw))
         up = Signal()
-        at = Signal(signed(self.angle_bits))
-        atan = Array(Const(v, signed(self.angle_bits)) for v in self.table)
-        rnd = 1 << (self.guard - 1)
+        m.submodules.atan = rom = Memory(shape=signed(ab), depth=self.iterations + 1,
+                                         init=[*self.table, 0],
+                                         attrs={"ram_style": "block", "rom_style": "block"})
+        rd = rom.read_port()
+        at = rd.data                 # atan[n] of the vector shifted last clock
+        m.d.comb += rd.addr.eq(n)
+        # at the end vector 1 was updated last, so it is in front
+        rnd = 1 << (g - 1)
         m.d.comb += [
             self.i.ready.eq(~busy & ~self.o.valid),
-            self.o.payload.magnitude0.eq((x[0] + rnd) >> self.guard),
-            self.o.payload.magnitude1.eq((x[1] + rnd) >> self.guard),
-            self.o.payload.angle0.eq(z[0]), self.o.payload.angle1.eq(z[1]),
+            self.o.payload.raw0.eq(bx), self.o.payload.raw1.eq(fx),
+            self.o.payload.magnitude0.eq((bx + rnd) >> g),
+            self.o.payload.magnitude1.eq((fx + rnd) >> g),
+            self.o.payload.angle0.eq(bz), self.o.payload.angle1.eq(fz),
         ]
         with m.If(self.o.valid & self.o.ready):
             m.d.sync += self.o.valid.eq(0)
         p = self.i.payload
+        # the adders: back +- the values shifted last clock (zero shifts on the first clock
+        # leave back unchanged: x + 0 + 0, y + ~0 + 1, z + 0 + 0)
+        xn, yn, zn = Signal(signed(iw)), Signal(signed(iw)), Signal(signed(ab))
+        m.d.comb += [xn.eq(bx + Mux(up, ~ys, ys) + up), yn.eq(by + Mux(up, xs, ~xs) + ~up),
+                     zn.eq(bz + Mux(up, ~at, at) + up)]
         with m.If(self.i.valid & self.i.ready):
-            m.d.sync += [x[0].eq(p.x0 << self.guard), y[0].eq(p.y0 << self.guard),
-                         x[1].eq(p.x1 << self.guard), y[1].eq(p.y1 << self.guard),
-                         z[0].eq(0), z[1].eq(0), n.eq(0), lane.eq(0), busy.eq(1),
-                         s2_valid.eq(0)]
+            m.d.sync += [fx.eq(p.x0 << g), fy.eq(p.y0 << g), fz.eq(0),
+                         bx.eq(p.x1 << g), by.eq(p.y1 << g), bz.eq(0),
+                         xs.eq(0), ys.eq(0), up.eq(0), n.eq(0), ph.eq(0), busy.eq(1)]
         with m.Elif(busy):
-            # shift stage: lane `lane`, iteration n
-            xl, yl = Mux(lane, x[1], x[0]), Mux(lane, y[1], y[0])
-            xin, yin = Signal(signed(iw)), Signal(signed(iw))
-            m.d.comb += [xin.eq(xl), yin.eq(yl)]
-            m.d.sync += [xs.eq(CordicVectoring._ashr(m, xin, n, "xs")),
-                         ys.eq(CordicVectoring._ashr(m, yin, n, "ys")),
-                         up.eq(yin[-1]), at.eq(atan[n]), s2_valid.eq(n < self.iterations),
-                         lane.eq(~lane)]
-            with m.If(lane):
+            xk, yk = Signal(signed(iw), attrs={"keep": 1}), Signal(signed(iw), attrs={"keep": 1})
+            m.d.comb += [xk.eq(fx), yk.eq(fy)]
+            m.d.sync += [xs.eq(_ashr_kept(m, xk, n, "xs")), ys.eq(_ashr_kept(m, yk, n, "ys")),
+                         up.eq(fy[-1]), fx.eq(xn), fy.eq(yn), fz.eq(zn),
+                         bx.eq(fx), by.eq(fy), bz.eq(fz), ph.eq(~ph)]
+            with m.If(ph):
                 m.d.sync += n.eq(n + 1)
-            with m.If((n == self.iterations) & lane):
+            # the last add (vector 1, iteration iterations - 1) is this clock
+            with m.If((n == self.iterations) & ~ph):
                 m.d.sync += [busy.eq(0), self.o.valid.eq(1)]
-        # add stage: the other lane, with the values shifted last clock
-        # one adder set for both lanes (the add stage works on the lane shifted last clock)
-        xa, ya, za = Mux(lane, x[0], x[1]), Mux(lane, y[0], y[1]), Mux(lane, z[0], z[1])
-        xn, yn, zn = Signal(signed(iw)), Signal(signed(iw)), Signal(signed(self.angle_bits))
-        m.d.comb += [xn.eq(xa + Mux(up, ~ys, ys) + up), yn.eq(ya + Mux(up, xs, ~xs) + ~up),
-                     zn.eq(za + Mux(up, ~at, at) + up)]
-        with m.If(s2_valid):
-            for k in range(2):
-                with m.If(lane == (1 - k)):      # lane was k last clock
-                    m.d.sync += [x[k].eq(xn), y[k].eq(yn), z[k].eq(zn)]
         return m
+
+
+def _ashr_kept(m, v, n, name):
+    """Arithmetic shift right by n, one kept 2:1 multiplexer stage per bit of n (so the
+    LUT mapper does not merge stages into wide functions)."""
+    for k in range(len(n)):
+        if (1 << k) >= len(v) + 1:
+            break
+        nxt = Signal.like(v, name=f"{name}{k}", attrs={"keep": 1})
+        m.d.comb += nxt.eq(Mux(n[k], v >> (1 << k), v))
+        v = nxt
+    return v

@@ -7,7 +7,7 @@ gateware.kalman_compiler generates from a gateware.kalman_program Program; the b
 model (gateware.kalman_model) interprets the same Program. docs/kalman.md: formats, error
 budget, schedule.
 """
-from amaranth import Array, Cat, Const, Module, Mux, Signal, signed
+from amaranth import Array, Cat, Const, Module, Mux, Signal, signed, unsigned
 from amaranth.lib import data, stream, wiring
 from amaranth.lib.memory import Memory
 from amaranth.lib.wiring import In, Out
@@ -29,41 +29,47 @@ __all__ = ["AttitudeResult", "CalibWrite", "KalmanDatapath", "SerialDivider"]
 # what travels down the MAC pipeline with an issued op (stage k reads ctl[k])
 Ctl = data.StructLayout({
     "take": 1, "a_kind": 3, "neg": 1, "b_kind": 1, "b_gyro": 1, "cin": 2, "cabs": 1,
-    "dstart": 1, "c_addr": ADDR_W, "sh": 4, "sub": 1, "w": 2, "zd": 1, "dst": 2,
+    "dstart": 1, "c_addr": ADDR_W, "sh": 4, "sub": 1, "dneg": 1, "w": 2, "zd": 1, "dst": 2,
     "dst_addr": ADDR_W,
 })
 
 
 class SerialDivider(wiring.Component):
-    """trunc(num * 2**frac / den) for den > 0, one quotient bit per clock (restoring);
-    |num| >= den saturates to +-(2**frac - 1). `done` frac + 2 clocks after `start`."""
+    """|trunc(num * 2**frac / den)| for den > 0 and its sign, one quotient bit per clock
+    (restoring, one subtractor); |num| >= den saturates to 2**frac - 1. `done` frac + 2 clocks
+    after `start`. The sign is not applied here: the datapath's accumulate adder does it
+    (gateware.kalman_compiler: a DivOut operand flips its op's add/subtract)."""
 
     def __init__(self, frac, width):
         self.frac, self.width = frac, width
         super().__init__({"start": In(1), "num": In(signed(width)), "den": In(signed(width)),
-                          "quotient": Out(signed(frac + 1)), "done": Out(1)})
+                          "quotient": Out(unsigned(frac)), "negative": Out(1), "done": Out(1)})
 
     def elaborate(self, platform):
         m = Module()
-        rem, den, quo = Signal(self.width + 2), Signal(self.width), Signal(self.frac)
-        cnt = Signal(range(self.frac))
-        neg, over, check, busy = Signal(), Signal(), Signal(), Signal()
-        rem2 = Cat(Const(0, 1), rem)
-        diff = Signal(signed(len(rem2) + 1))
+        w = self.width
+        rem, den, quo = Signal(w), Signal(signed(w)), self.quotient
+        lsb, first, over, busy = Signal(), Signal(), Signal(), Signal()
+        cnt = Signal(range(self.frac + 1))
+        # the first step compares |num| itself (its low bit shifted back in), later ones 2 rem
+        rem2 = Cat(lsb, rem)
+        diff = Signal(signed(w + 2))
         m.d.comb += diff.eq(rem2 - den)
         ge = ~diff[-1]
         with m.If(self.start):
-            n = self.num
-            m.d.sync += [rem.eq(Mux(n[-1], -n, n)), den.eq(self.den), neg.eq(n[-1]), quo.eq(0),
-                         cnt.eq(0), check.eq(1), busy.eq(0), self.done.eq(0)]
-        with m.Elif(check):                     # its own clock: one carry chain per path
-            m.d.sync += [over.eq(rem >= den), check.eq(0), busy.eq(1)]
+            s = self.num[-1]
+            mag = Signal(w + 1)
+            m.d.comb += mag.eq((self.num ^ s.replicate(w)).as_unsigned() + s)   # one carry chain
+            m.d.sync += [rem.eq(mag[1:]), lsb.eq(mag[0]), den.eq(self.den), self.negative.eq(s),
+                         first.eq(1), cnt.eq(0), busy.eq(1), self.done.eq(0)]
         with m.Elif(busy):
-            m.d.sync += [rem.eq(Mux(ge, diff, rem2)), quo.eq(Cat(ge, quo)), cnt.eq(cnt + 1)]
-            with m.If(cnt == self.frac - 1):
+            m.d.sync += [rem.eq(Mux(ge, diff, rem2)), lsb.eq(0), first.eq(0), cnt.eq(cnt + 1)]
+            with m.If(first):
+                m.d.sync += over.eq(ge)
+            with m.Else():
+                m.d.sync += quo.eq(Cat(ge | over, quo))
+            with m.If(cnt == self.frac):
                 m.d.sync += [busy.eq(0), self.done.eq(1)]
-        q = Mux(over, (1 << self.frac) - 1, quo)
-        m.d.comb += self.quotient.eq(Mux(neg, -q, q))
         return m
 
 
@@ -103,7 +109,7 @@ class KalmanDatapath(wiring.Component):
         st = _State(m)
         ins, ctrl_is = self._sequencer(m, rom, st, cordic, div)
         self._accept(m, ins, ctrl_is, st)
-        ctl = self._issue(m, ins, st, rd_a, rd_b)
+        ctl = self._issue(m, ins, st, rd_a, rd_b, div)
         self._operands(m, ctl[1], st, rd_a.data, rd_b.data, cordic, div)
         res, ovf = self._mac(m, ctl, st, rd_c)
         self._write(m, ctl[5], res, ovf, st, wr, ctrl_is)
@@ -150,7 +156,7 @@ class KalmanDatapath(wiring.Component):
                          st.step.eq(Mux(st.first, 1, Mux(big, kp.STEP_MAX, d)))]
         assert COUNTER_MODULO == 1 << 15
 
-    def _issue(self, m, ins, st, rd_a, rd_b):
+    def _issue(self, m, ins, st, rd_a, rd_b, div):
         """Stage 0: A and B addresses (the rate index OR-ed into rate-table addresses), the
         op's control word into the pipeline."""
         def addr(a, use_rate):
@@ -162,7 +168,9 @@ class KalmanDatapath(wiring.Component):
         c0 = ctl[0]
         m.d.comb += [c0.take.eq(ins.issue & st.fetched), c0.cin.eq(Mux(st.fetched, ins.cin, 0)),
                      c0.dstart.eq(ins.dstart & st.fetched), c0.c_addr.eq(addr(ins.c_addr, ins.c_rate)),
-                     c0.sh.eq(ins.sh + (ins.sh_dt & dt_x))]
+                     c0.sh.eq(ins.sh + (ins.sh_dt & dt_x)),
+                     # a quotient is read as its magnitude; its sign flips the op's +-
+                     c0.dneg.eq((ins.a_kind == A_KINDS.index("div")) & div.negative)]
         m.d.comb += [c0[f].eq(ins[f]) for f in ("a_kind", "neg", "b_kind", "b_gyro", "cabs", "sub",
                                                 "w", "zd", "dst", "dst_addr")]
         m.d.sync += [ctl[k].eq(ctl[k - 1]) for k in range(1, 6)]
@@ -180,15 +188,19 @@ class KalmanDatapath(wiring.Component):
         acc_default = Array(Const(x, 16) for x in kp.ACC_SCALE_DEFAULT)[st.sens]
         scale = Mux(sc == 0, Mux(ctl.b_gyro, kp.GYRO_SCALE_DEFAULT, acc_default), sc)
         q = cordic.o.payload
-        src = dict(mem=ra, conv=diff, step=st.step, div=div.quotient, mag0=q.magnitude0,
-                   ang0=q.angle0, mag1=q.magnitude1, ang1=q.angle1)
+        # CORDIC magnitudes with their guard bits (the compiler adds the guard to the shift)
+        src = dict(mem=ra, conv=diff, step=st.step, div=div.quotient, mag0=q.raw0,
+                   ang0=q.angle0, mag1=q.raw1, ang1=q.angle1)
         a = Signal(signed(kp.MUL_W))
         with m.Switch(ctl.a_kind):
             for k in self.compiled.a_kinds:
                 with m.Case(k):
                     m.d.comb += a.eq(src[A_KINDS[k]])
         m.d.sync += [st.ma.eq(a), st.mb.eq(Mux(ctl.b_kind, scale, rb))]
-        xa = Mux(ctl.cabs & ra[-1], -ra, ra)
+        cw = kp.CORDIC_WIDTH
+        neg = ctl.cabs & ra[cw - 1]             # |x|: one carry chain, (x ^ s) + s
+        xa = Signal(signed(cw))
+        m.d.comb += xa.eq((ra[:cw] ^ neg.replicate(cw)) + neg)
         x1, y1 = Signal(signed(kp.CORDIC_WIDTH)), Signal(signed(kp.CORDIC_WIDTH))
         with m.If(ctl.cin == CIN["lane1"]):
             m.d.sync += [x1.eq(xa), y1.eq(rb)]
@@ -212,8 +224,8 @@ class KalmanDatapath(wiring.Component):
                                  rbit_c.eq(prod[sh - 1] if sh else 0)]
         m.d.sync += [win.eq(win_c), rbit.eq(rbit_c)]
         m.d.comb += rd_c.addr.eq(ctl[3].c_addr)
-        total = Signal(signed(w + 4))
-        m.d.sync += total.eq(rd_c.data + Mux(ctl[4].sub, ~win, win) + (rbit ^ ctl[4].sub))
+        total, sub = Signal(signed(w + 4)), ctl[4].sub ^ ctl[4].dneg
+        m.d.sync += total.eq(rd_c.data + Mux(sub, ~win, win) + (rbit ^ sub))
         res, ovf = Signal(signed(w)), Signal()
         with m.Switch(ctl[5].w):
             for idx, width in enumerate(kp.WIDTHS):

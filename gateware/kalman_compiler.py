@@ -143,12 +143,28 @@ def _allocate(program):
     return addr, init
 
 
+def _shift(op):
+    """The product window of a Mac op. A CORDIC magnitude is read with its guard bits, so
+    its op's shift grows by the guard (rnd(x, guard) is the rounded magnitude: exact for
+    b = 1 and shift 0, the only form allowed); a quotient is read as its magnitude with the
+    sign applied by the accumulate adder (exact for shift 0, the only form allowed)."""
+    if isinstance(op.a, kp.CordicOut) and op.a.what == "mag":
+        if op.b != kp.Const(1) or op.shift != 0:
+            raise ValueError(f"CordicOut magnitude needs b = Const(1) and shift 0: {op!r}")
+        return kp.CORDIC_GUARD
+    if isinstance(op.a, kp.DivOut) and op.shift != 0:
+        raise ValueError(f"DivOut needs shift 0: {op!r}")
+    if isinstance(op.b, (kp.CordicOut, kp.DivOut)) or isinstance(op.c, (kp.CordicOut, kp.DivOut)):
+        raise ValueError(f"CordicOut and DivOut are A operands only: {op!r}")
+    return op.shift
+
+
 def _shifts(program):
     s = set()
     for op in (*_walk(program.reset), *_walk(program.sample)):
         if isinstance(op, kp.Mac):
-            s |= ({op.shift.base, op.shift.base + 1} if isinstance(op.shift, kp.DtShift)
-                  else {op.shift})
+            sh = _shift(op)
+            s |= {sh.base, sh.base + 1} if isinstance(sh, kp.DtShift) else {sh}
     return tuple(sorted(s))
 
 
@@ -207,7 +223,7 @@ class _Scheduler:
             f.update(b_kind=1, b_gyro=int(op.b.gyro))
         self.mem(op.b, "b", f)
         self.mem(op.c, "c", f)
-        sh = op.shift
+        sh = _shift(op)
         if isinstance(sh, kp.DtShift):
             f.update(sh=self.shifts.index(sh.base), sh_dt=1)
         else:

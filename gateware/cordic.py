@@ -157,9 +157,8 @@ class CordicVectoringPair(wiring.Component):
                          bx.eq(p.x1 << g), by.eq(p.y1 << g), bz.eq(0),
                          xs.eq(0), ys.eq(0), up.eq(0), n.eq(0), ph.eq(0), busy.eq(1)]
         with m.Elif(busy):
-            xk, yk = Signal(signed(iw), attrs={"keep": 1}), Signal(signed(iw), attrs={"keep": 1})
-            m.d.comb += [xk.eq(fx), yk.eq(fy)]
-            m.d.sync += [xs.eq(_ashr_kept(m, xk, n, "xs")), ys.eq(_ashr_kept(m, yk, n, "ys")),
+            m.d.sync += [xs.eq(CordicVectoring._ashr(m, fx, n, "xs")),
+                         ys.eq(CordicVectoring._ashr(m, fy, n, "ys")),
                          up.eq(fy[-1]), fx.eq(xn), fy.eq(yn), fz.eq(zn),
                          bx.eq(fx), by.eq(fy), bz.eq(fz), ph.eq(~ph)]
             with m.If(ph):
@@ -169,14 +168,3 @@ class CordicVectoringPair(wiring.Component):
                 m.d.sync += [busy.eq(0), self.o.valid.eq(1)]
         return m
 
-
-def _ashr_kept(m, v, n, name):
-    """Arithmetic shift right by n, one kept 2:1 multiplexer stage per bit of n (so the
-    LUT mapper does not merge stages into wide functions)."""
-    for k in range(len(n)):
-        if (1 << k) >= len(v) + 1:
-            break
-        nxt = Signal.like(v, name=f"{name}{k}", attrs={"keep": 1})
-        m.d.comb += nxt.eq(Mux(n[k], v >> (1 << k), v))
-        v = nxt
-    return v

@@ -25,7 +25,8 @@ their own arguments too; the bounds are what the hardware and tools can hold):
   --status-period-s S  0 (on request only) or 0.01 .. 3600 s (default 1); a status frame may
                        take at most half the PC line (an error otherwise)
 
-No Amaranth import here: command lines (host) parse and check relay options cheaply.
+No Amaranth import here: command lines (host) parse and check relay options cheaply (only a
+--kalman check compiles the datapath's program, once, for its clocks per sample).
 
 A configuration that is legal but cannot relay the IMU stream without loss (the PC line slower
 than the stream at --max-frame-rate, or an IMU burst longer than the FIFO) is built, and
@@ -33,6 +34,7 @@ than the stream at --max-frame-rate, or an IMU burst longer than the FIFO) is bu
 """
 import argparse
 import dataclasses
+import functools
 import hashlib
 import json
 import math
@@ -44,7 +46,7 @@ from protocol.status import STATUS_LEN
 from .checks import (MIN_OVERSAMPLING, ParameterError, check_integer, check_number, check_rate,
                      debounce_cycles)
 
-__all__ = ["RelayConfig", "ConfigError", "FLAGS", "KALMAN_CYCLES_PER_SAMPLE",
+__all__ = ["RelayConfig", "ConfigError", "FLAGS", "kalman_cycles_per_sample",
            "IMU_BAUD_MARGIN"]
 
 CLK_FREQ_RANGE = (1e3, 1e9)
@@ -53,8 +55,18 @@ DEBOUNCE_MS_MAX = 1000
 FIFO_DEPTH_RANGE = (1, 8192)
 FRAME_RATE_RANGE = (1, 100_000)
 STATUS_PERIOD_RANGE = (0.01, 3600)   # s; an hour is beyond any useful health report
-KALMAN_CYCLES_PER_SAMPLE = 231   # result plus the covariance update for the next sample
 IMU_BAUD_MARGIN = 0.98           # a real IMU may run slow: the Atomic IMU is 1.4 % slow
+
+
+
+@functools.lru_cache(maxsize=None)
+def kalman_cycles_per_sample(program=None):
+    """The datapath's worst case of clocks per sample (result plus the covariance update for
+    the next sample), from its compiled schedule (gateware.kalman_compiler)."""
+    from . import kalman_program
+    from .kalman_compiler import compile_program
+    return compile_program(program or kalman_program.SEED).worst_sample_cycles()
+
 
 FLAGS = {"clk_freq": "--clk-freq", "imu_baud": "--imu-baud", "pc_baud": "--pc-baud",
          "debounce_ms": "--debounce-ms", "fifo_depth": "--fifo-depth",
@@ -124,7 +136,7 @@ class RelayConfig:
         at --max-frame-rate, so that no IMU byte ever waits for an attitude frame."""
         rate = self.max_frame_rate
         imu_time = FRAME_LEN * UART_BITS_PER_BYTE / (self.imu_baud * IMU_BAUD_MARGIN)
-        spare = 1 / rate - imu_time - KALMAN_CYCLES_PER_SAMPLE / self.clk_freq
+        spare = 1 / rate - imu_time - kalman_cycles_per_sample() / self.clk_freq
         if spare <= 0:
             raise ParameterError(f"--max-frame-rate {rate:g}: IMU frames of "
                                  f"{imu_time * 1e3:.2f} ms at {self.imu_baud:g} baud "

@@ -39,6 +39,11 @@ DST = dict(none=0, mem=1, out=2, degen=3)
 A_KINDS = ("mem", "conv", "step", "div", "mag0", "ang0", "mag1", "ang1")
 B_KINDS = ("mem", "scale")
 PC_W = 8
+# unit latencies, from the instruction slot that starts a unit to the clock its wait ends
+# (gateware.cordic.CordicVectoringPair: accepted at slot + 1, 2 * iterations + 1 clocks;
+# gateware.kalman.SerialDivider: started at slot + 1, done frac + 2 clocks later)
+CORDIC_DONE = 2 * kp.CORDIC_ITERATIONS + 3
+DIV_DONE = kp.DIV_FRAC + 3
 
 Instr = data.StructLayout({
     "issue": 1, "a_kind": 3, "a_addr": ADDR_W, "a_rate": 1, "raw": 3, "neg": 1,
@@ -60,6 +65,34 @@ class Compiled:
 
     def words(self):
         return [Instr.const(w).as_value().value for w in self.code]
+
+    def sample_cycles(self, degenerate=False):
+        """Clocks from the edge that accepts a sample until the datapath is idle again, the
+        result taken as soon as it is valid: the schedule walked with the units' latencies
+        (CORDIC_DONE clocks from a CORDIC start slot to its valid result, DIV_DONE from a
+        divider start slot to its quotient). The relay's fit check uses the worst case."""
+        pc, t, go, dstart = self.idle_pc + 1, 1, None, None
+        while True:
+            f = self.code[pc]
+            if f.get("cin") == CIN["go"]:
+                go = t
+            if f.get("dstart"):
+                dstart = t
+            ctrl = f.get("ctrl", 0)
+            if ctrl == CTRL["cwait"]:
+                t = max(t, go + CORDIC_DONE)
+            elif ctrl == CTRL["dwait"]:
+                t = max(t, dstart + DIV_DONE)
+            elif ctrl == CTRL["jump"]:
+                return t
+            if ctrl == CTRL["jdegen"] and degenerate:
+                pc = f["target"]
+            else:
+                pc += 1
+            t += 1
+
+    def worst_sample_cycles(self):
+        return max(self.sample_cycles(False), self.sample_cycles(True))
 
 
 def _key(x):

@@ -155,3 +155,32 @@ def test_dt_follows_rate_change_and_counter_gaps_bit_exact():
     from gateware.kalman_model import counter_step
     assert counter_step(31, 29) == 2 and counter_step(360, 59) == 255
     assert counter_step(2, 32760) == 10 and counter_step(5, None) == 1
+
+
+@pytest.mark.parametrize("degenerate", [False, True])
+def test_sample_cycles_match_the_compiled_schedule(degenerate):
+    """The clocks from accepting a sample to idle (result taken at once) are the compiler's
+    static walk of the schedule, which the relay's fit check uses as its bound."""
+    raw = np.full((3, 6), 512) if degenerate else motion_counts(3, seed=5)
+    dut = KalmanDatapath()
+    busy = []
+
+    async def tb(ctx):
+        ctx.set(dut.o.ready, 1)
+        for n, row in enumerate(raw.tolist()):
+            ctx.set(dut.i.valid, 1)
+            ctx.set(dut.i.payload, {"counter": n, "gap": False, **dict(zip(CHANNELS, row))})
+            await ctx.tick().until(dut.i.ready)
+            ctx.set(dut.i.valid, 0)
+            cycles = 0
+            while not ctx.get(dut.i.ready):
+                await ctx.tick()
+                cycles += 1
+            busy.append(cycles)
+
+    sim = Simulator(dut)
+    sim.add_clock(1e-6)
+    sim.add_testbench(tb)
+    sim.run()
+    assert busy == [dut.compiled.sample_cycles(degenerate)] * len(raw)
+    assert max(busy) <= dut.compiled.worst_sample_cycles() <= 200

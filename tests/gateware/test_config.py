@@ -1,6 +1,7 @@
 """RelayConfig: every relay option, validated once, with a stable key."""
 import argparse
 import dataclasses
+import math
 
 import pytest
 
@@ -60,7 +61,14 @@ def test_oversampling_bound_is_exact():
 
 def test_kalman_fit_is_checked_only_with_the_datapath():
     RelayConfig(pc_baud=20000)                         # legal, lossy: a warning
-    with pytest.raises(ConfigError, match="--pc-baud 20000.*at least 78379"):
+    from gateware.config import IMU_BAUD_MARGIN, kalman_cycles_per_sample
+    from protocol import FRAME_LEN
+    from protocol.attitude import ATT_LEN
+    c = RelayConfig()
+    spare = (1 / c.max_frame_rate - FRAME_LEN * 10 / (c.imu_baud * IMU_BAUD_MARGIN)
+             - kalman_cycles_per_sample() / c.clk_freq)
+    need = ATT_LEN * 10 / spare              # 78348 with the compiled 156 clocks per sample
+    with pytest.raises(ConfigError, match=f"--pc-baud 20000.*at least {need:.0f}"):
         RelayConfig(pc_baud=20000, kalman=True)
 
 

@@ -1,7 +1,6 @@
 """RelayConfig: every relay option, validated once, with a stable key."""
 import argparse
 import dataclasses
-import math
 
 import pytest
 

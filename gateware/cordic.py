@@ -1,7 +1,7 @@
 """Sequential CORDIC in vectoring mode: magnitude and atan2 of a vector, one iteration per clock."""
 import math
 
-from amaranth import Array, Const, Module, Mux, Signal, signed, unsigned
+from amaranth import Array, Cat, Const, Module, Mux, Signal, signed, unsigned
 from amaranth.lib import data, stream, wiring
 from amaranth.lib.memory import Memory
 from amaranth.lib.wiring import In, Out
@@ -62,7 +62,7 @@ class CordicVectoring(wiring.Component):
         m = Module()
         iw = self.width + 2 + self.guard
         x = Signal(signed(iw))
-        y = Signal(signed(iw))
+        y = Signal(signed(iw + 1))       # the residual times 2**n (docs/kalman.md, CORDIC)
         z = Signal(signed(self.angle_bits))
         n = Signal(range(self.iterations))
         busy = Signal()
@@ -79,11 +79,13 @@ class CordicVectoring(wiring.Component):
             m.d.sync += [x.eq(self.i.payload.x << self.guard), y.eq(self.i.payload.y << self.guard),
                          z.eq(0), n.eq(0), busy.eq(1)]
         with m.Elif(busy):
-            # y < 0: rotate up (x -= y >> n, y += x >> n, z -= atan), else down; the
+            # y < 0: rotate up (x -= y >> 2n, y = 2 (y + x), z -= atan), else down; the
             # subtraction is an addition of the complement with the carry in set
             up = y[-1]
-            xs, ys = self._ashr(m, x, n, "xs"), self._ashr(m, y, n, "ys")
-            m.d.sync += [x.eq(x + Mux(up, ~ys, ys) + up), y.eq(y + Mux(up, xs, ~xs) + ~up),
+            ys = self._ashr(m, y, Cat(Const(0, 1), n), "ys")[:iw]
+            yn = Signal(signed(iw + 1))
+            m.d.comb += yn.eq(y + Mux(up, x, ~x) + ~up)
+            m.d.sync += [x.eq(x + Mux(up, ~ys, ys) + up), y.eq(yn << 1),
                          z.eq(z + Mux(up, ~atan[n], atan[n]) + up)]
             m.d.sync += n.eq(n + 1)
             with m.If(n == self.iterations - 1):
@@ -122,49 +124,44 @@ class CordicVectoringPair(wiring.Component):
     def elaborate(self, platform):
         m = Module()
         iw, g, ab = self.width + 2 + self.guard, self.guard, self.angle_bits
-        fx, fy, fz = (Signal(signed(w), name=f"front_{v}") for v, w in (("x", iw), ("y", iw), ("z", ab)))
-        bx, by, bz = (Signal(signed(w), name=f"back_{v}") for v, w in (("x", iw), ("y", iw), ("z", ab)))
-        n = Signal(range(self.iterations + 1), init=self.iterations)   # atan[n] = 0 at rest
-        ph = Signal()                # 0: front holds vector 0 (shifted this clock)
+        fx, bx = Signal(signed(iw), name="front_x"), Signal(signed(iw), name="back_x")
+        fy, by = Signal(signed(iw + 1), name="front_y"), Signal(signed(iw + 1), name="back_y")
+        fz, bz = Signal(signed(ab), name="front_z"), Signal(signed(ab), name="back_z")
+        c = Signal(range(2 * self.iterations + 1))   # clock of the pass, from 1
         busy = Signal()
-        xs, ys = Signal(signed(iw)), Signal(signed(iw))
-        up = Signal()
-        m.submodules.atan = rom = Memory(shape=signed(ab), depth=self.iterations + 1,
-                                         init=[*self.table, 0],
+        ys = Signal(signed(iw))      # back's y >> 2n, shifted last clock
+        up = Signal()                # back's y < 0
+        m.submodules.atan = rom = Memory(shape=signed(ab), depth=self.iterations, init=self.table,
                                          attrs={"ram_style": "block", "rom_style": "block"})
         rd = rom.read_port()
-        at = rd.data                 # atan[n] of the vector shifted last clock
-        m.d.comb += rd.addr.eq(n)
-        # at the end vector 1 was updated last, so it is in front
+        at = rd.data                 # atan[n] of back's iteration n
+        # the vector shifted at clock c is at iteration c // 2 (vector 1 starts one ahead)
+        m.d.comb += rd.addr.eq(Mux(busy, c[1:], 0))
         rnd = 1 << (g - 1)
         m.d.comb += [
             self.i.ready.eq(~busy & ~self.o.valid),
-            self.o.payload.raw0.eq(bx), self.o.payload.raw1.eq(fx),
-            self.o.payload.magnitude0.eq((bx + rnd) >> g),
-            self.o.payload.magnitude1.eq((fx + rnd) >> g),
-            self.o.payload.angle0.eq(bz), self.o.payload.angle1.eq(fz),
+            self.o.payload.raw0.eq(fx), self.o.payload.raw1.eq(bx),
+            self.o.payload.magnitude0.eq((fx + rnd) >> g),
+            self.o.payload.magnitude1.eq((bx + rnd) >> g),
+            self.o.payload.angle0.eq(fz), self.o.payload.angle1.eq(bz),
         ]
         with m.If(self.o.valid & self.o.ready):
             m.d.sync += self.o.valid.eq(0)
-        p = self.i.payload
-        # the adders: back +- the values shifted last clock (zero shifts on the first clock
-        # leave back unchanged: x + 0 + 0, y + ~0 + 1, z + 0 + 0)
-        xn, yn, zn = Signal(signed(iw)), Signal(signed(iw)), Signal(signed(ab))
-        m.d.comb += [xn.eq(bx + Mux(up, ~ys, ys) + up), yn.eq(by + Mux(up, xs, ~xs) + ~up),
+        # the adders: back's iteration (x += |y| >> 2n, y = 2 (y -+ x), z +-= atan)
+        xn, yn, zn = Signal(signed(iw)), Signal(signed(iw + 1)), Signal(signed(ab))
+        m.d.comb += [xn.eq(bx + Mux(up, ~ys, ys) + up), yn.eq(by + Mux(up, bx, ~bx) + ~up),
                      zn.eq(bz + Mux(up, ~at, at) + up)]
+        p = self.i.payload
         with m.If(self.i.valid & self.i.ready):
+            # vector 1 goes to back with its iteration 0 shift (by 0) done: it is added first
             m.d.sync += [fx.eq(p.x0 << g), fy.eq(p.y0 << g), fz.eq(0),
                          bx.eq(p.x1 << g), by.eq(p.y1 << g), bz.eq(0),
-                         xs.eq(0), ys.eq(0), up.eq(0), n.eq(0), ph.eq(0), busy.eq(1)]
+                         ys.eq(p.y1 << g), up.eq(p.y1[-1]), c.eq(1), busy.eq(1)]
         with m.Elif(busy):
-            m.d.sync += [xs.eq(CordicVectoring._ashr(m, fx, n, "xs")),
-                         ys.eq(CordicVectoring._ashr(m, fy, n, "ys")),
-                         up.eq(fy[-1]), fx.eq(xn), fy.eq(yn), fz.eq(zn),
-                         bx.eq(fx), by.eq(fy), bz.eq(fz), ph.eq(~ph)]
-            with m.If(ph):
-                m.d.sync += n.eq(n + 1)
-            # the last add (vector 1, iteration iterations - 1) is this clock
-            with m.If((n == self.iterations) & ~ph):
+            m.d.sync += [ys.eq(CordicVectoring._ashr(m, fy, Cat(Const(0, 1), c[1:]), "ys")[:iw]),
+                         up.eq(fy[-1]), fx.eq(xn), fy.eq(yn << 1), fz.eq(zn),
+                         bx.eq(fx), by.eq(fy), bz.eq(fz), c.eq(c + 1)]
+            # the last add (vector 0, iteration iterations - 1) is this clock
+            with m.If(c == 2 * self.iterations):
                 m.d.sync += [busy.eq(0), self.o.valid.eq(1)]
         return m
-

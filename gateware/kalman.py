@@ -59,7 +59,7 @@ class SerialDivider(wiring.Component):
         with m.If(self.start):
             s = self.num[-1]
             mag = Signal(w + 1)
-            m.d.comb += mag.eq((self.num ^ s.replicate(w)).as_unsigned() + s)   # one carry chain
+            m.d.comb += mag.eq((self.num.as_unsigned() ^ s.replicate(w)) + s)   # one carry chain
             m.d.sync += [rem.eq(mag[1:]), lsb.eq(mag[0]), den.eq(self.den), self.negative.eq(s),
                          first.eq(1), cnt.eq(0), busy.eq(1), self.done.eq(0)]
         with m.Elif(busy):

@@ -40,9 +40,9 @@ A_KINDS = ("mem", "conv", "step", "div", "mag0", "ang0", "mag1", "ang1")
 B_KINDS = ("mem", "scale")
 PC_W = 8
 # unit latencies, from the instruction slot that starts a unit to the clock its wait ends
-# (gateware.cordic.CordicVectoringPair: accepted at slot + 1, 2 * iterations + 1 clocks;
+# (gateware.cordic.CordicVectoringPair: accepted at slot + 1, 2 * iterations clocks;
 # gateware.kalman.SerialDivider: started at slot + 1, done frac + 2 clocks later)
-CORDIC_DONE = 2 * kp.CORDIC_ITERATIONS + 3
+CORDIC_DONE = 2 * kp.CORDIC_ITERATIONS + 2
 DIV_DONE = kp.DIV_FRAC + 3
 
 Instr = data.StructLayout({

@@ -184,3 +184,38 @@ def test_sample_cycles_match_the_compiled_schedule(degenerate):
     sim.run()
     assert busy == [dut.compiled.sample_cycles(degenerate)] * len(raw)
     assert max(busy) <= dut.compiled.worst_sample_cycles() <= 200
+
+
+def test_divider_magnitude_and_sign_match_the_model():
+    """SerialDivider alone: |quotient| and its sign (applied by the MAC) equal the model's
+    divide, saturation and both signs included, in frac + 1 clocks after the start edge."""
+    import random
+    from gateware.kalman import SerialDivider
+    from gateware.kalman_model import divide
+    dut = SerialDivider(34, 35)
+    rng = random.Random(1)
+    cases = [(-5, 7), (5, 7), (-(1 << 33), 1 << 33), (0, 5), (7, 5), (-7, 5), (-(1 << 34), 3),
+             ((1 << 34) - 1, 1 << 33), (-1, (1 << 34) - 1)]
+    cases += [(rng.randrange(-(1 << 34), 1 << 34), rng.randrange(1, 1 << 34)) for _ in range(30)]
+    out = []
+
+    async def tb(ctx):
+        for n, d in cases:
+            ctx.set(dut.start, 1)
+            ctx.set(dut.num, n)
+            ctx.set(dut.den, d)
+            await ctx.tick()
+            ctx.set(dut.start, 0)
+            k = 0
+            while not ctx.get(dut.done):
+                await ctx.tick()
+                k += 1
+            q = ctx.get(dut.quotient)
+            out.append((-q if ctx.get(dut.negative) else q, k))
+
+    sim = Simulator(dut)
+    sim.add_clock(1e-6)
+    sim.add_testbench(tb)
+    sim.run()
+    assert [q for q, _ in out] == [divide(n, d, 34) for n, d in cases]
+    assert {k for _, k in out} == {35}

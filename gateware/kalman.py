@@ -168,7 +168,7 @@ class KalmanDatapath(wiring.Component):
         c0 = ctl[0]
         m.d.comb += [c0.take.eq(ins.issue & st.fetched), c0.cin.eq(Mux(st.fetched, ins.cin, 0)),
                      c0.dstart.eq(ins.dstart & st.fetched), c0.c_addr.eq(addr(ins.c_addr, ins.c_rate)),
-                     c0.sh.eq(ins.sh + (ins.sh_dt & dt_x)),
+                     c0.sh.eq(ins.sh + (ins.sh_dt & dt_x) if self.compiled.dt_shift else ins.sh),
                      # a quotient is read as its magnitude; its sign flips the op's +-
                      c0.dneg.eq((ins.a_kind == A_KINDS.index("div")) & div.negative)]
         m.d.comb += [c0[f].eq(ins[f]) for f in ("a_kind", "neg", "b_kind", "b_gyro", "cabs", "sub",

@@ -18,6 +18,7 @@ Pipeline (clock t = issue): t A, B addresses; t+1 operand multiplexers -> multip
 t+2 product; t+3 product window (the shift), C address; t+4 C +- window + rounding bit;
 t+5 saturate and write.
 """
+import dataclasses
 from dataclasses import dataclass
 
 from amaranth.lib import data
@@ -26,10 +27,10 @@ from protocol.calibration import N_REGISTERS
 
 from . import kalman_program as kp
 
-__all__ = ["compile_program", "Compiled", "Instr", "CTRL", "A_KINDS", "CAL_BASE", "ADDR_W",
+__all__ = ["compile_program", "lower", "Compiled", "Instr", "CTRL", "A_KINDS", "CAL_BASE", "ADDR_W",
            "WRITE_STAGE"]
 
-ADDR_W = 6
+ADDR_W = 7
 CAL_BASE = 0
 WRITE_STAGE = 5                 # a result is written at issue + 5, readable from issue + 6
 C_STAGE = 3                     # C is addressed at issue + 3
@@ -62,6 +63,7 @@ class Compiled:
     shifts: tuple        # product window shifts, indexed by Instr.sh
     a_kinds: tuple       # A multiplexer inputs used
     idle_pc: int
+    dt_shift: bool       # some op's shift depends on the rate (a DtShift, DT_EXTRA not uniform)
 
     def words(self):
         return [Instr.const(w).as_value().value for w in self.code]
@@ -176,27 +178,70 @@ def _allocate(program):
     return addr, init
 
 
-def _shift(op):
-    """The product window of a Mac op. A CORDIC magnitude is read with its guard bits, so
-    its op's shift grows by the guard (rnd(x, guard) is the rounded magnitude: exact for
-    b = 1 and shift 0, the only form allowed); a quotient is read as its magnitude with the
-    sign applied by the accumulate adder (exact for shift 0, the only form allowed)."""
+def _check(op):
+    """Operand forms the datapath reads exactly as the model means them. A CORDIC magnitude
+    is read with its guard bits (rnd(x, guard) is the rounded magnitude: exact for b = 1 and
+    shift 0); a quotient is read as its magnitude, its sign applied by the accumulate adder
+    (exact for shift 0)."""
     if isinstance(op.a, kp.CordicOut) and op.a.what == "mag":
         if op.b != kp.Const(1) or op.shift != 0:
             raise ValueError(f"CordicOut magnitude needs b = Const(1) and shift 0: {op!r}")
-        return kp.CORDIC_GUARD
     if isinstance(op.a, kp.DivOut) and op.shift != 0:
         raise ValueError(f"DivOut needs shift 0: {op!r}")
     if isinstance(op.b, (kp.CordicOut, kp.DivOut)) or isinstance(op.c, (kp.CordicOut, kp.DivOut)):
         raise ValueError(f"CordicOut and DivOut are A operands only: {op!r}")
-    return op.shift
+
+
+def _map_macs(ops, f):
+    return tuple(kp.UnlessDegen(_map_macs(op.ops, f)) if isinstance(op, kp.UnlessDegen)
+                 else f(op) if isinstance(op, kp.Mac) else op for op in ops)
+
+
+def lower(program):
+    """The program as the datapath runs it, with the same results: a CORDIC magnitude's op
+    shifts by the guard; a DtShift with one DT_EXTRA for every rate becomes an int; an op
+    with a constant factor whose shift no other op uses is rescaled to the next shift in use
+    (rnd(v * 2**k * x, s + k) = rnd(v * x, s)), so the product window has fewer inputs."""
+    uniform = len(set(kp.DT_EXTRA)) == 1
+
+    def base(op):
+        _check(op)
+        if isinstance(op.a, kp.CordicOut) and op.a.what == "mag":
+            return dataclasses.replace(op, shift=kp.CORDIC_GUARD)
+        if isinstance(op.shift, kp.DtShift) and uniform:
+            return dataclasses.replace(op, shift=op.shift.base + kp.DT_EXTRA[0])
+        return op
+
+    reset, sample = _map_macs(program.reset, base), _map_macs(program.sample, base)
+
+    def scalable(op):
+        return (isinstance(op.shift, int) and not isinstance(op.a, kp.DivOut)
+                and (isinstance(op.b, kp.Const) or isinstance(op.a, kp.Const)))
+
+    macs = [op for op in (*_walk(reset), *_walk(sample)) if isinstance(op, kp.Mac)]
+    fixed = {op.shift for op in macs if not scalable(op) and isinstance(op.shift, int)}
+    lim = 1 << (kp.MUL_W - 1)
+
+    def rescale(op):
+        if not scalable(op) or op.shift in fixed:
+            return op
+        field = "b" if isinstance(op.b, kp.Const) else "a"
+        v = getattr(op, field).value
+        for sh in sorted(x for x in fixed if x > op.shift):
+            w = v << (sh - op.shift)
+            if -lim <= w < lim:
+                return dataclasses.replace(op, **{field: kp.Const(w)}, shift=sh)
+        return op
+
+    return dataclasses.replace(program, reset=_map_macs(reset, rescale),
+                               sample=_map_macs(sample, rescale))
 
 
 def _shifts(program):
     s = set()
     for op in (*_walk(program.reset), *_walk(program.sample)):
         if isinstance(op, kp.Mac):
-            sh = _shift(op)
+            sh = op.shift
             s |= {sh.base, sh.base + 1} if isinstance(sh, kp.DtShift) else {sh}
     return tuple(sorted(s))
 
@@ -256,7 +301,7 @@ class _Scheduler:
             f.update(b_kind=1, b_gyro=int(op.b.gyro))
         self.mem(op.b, "b", f)
         self.mem(op.c, "c", f)
-        sh = _shift(op)
+        sh = op.shift
         if isinstance(sh, kp.DtShift):
             f.update(sh=self.shifts.index(sh.base), sh_dt=1)
         else:
@@ -323,6 +368,7 @@ class _Scheduler:
 
 
 def compile_program(program):
+    source, program = program, lower(program)
     addr, init = _allocate(program)
     shifts = _shifts(program)
     if len(shifts) > 16:
@@ -337,4 +383,5 @@ def compile_program(program):
     if s.t > 1 << PC_W:
         raise ValueError(f"program {program.name}: {s.t} instructions, more than {1 << PC_W}")
     a_kinds = tuple(sorted({f.get("a_kind", 0) for f in s.code if f.get("issue")}))
-    return Compiled(program, addr, init, s.code, shifts, a_kinds, idle)
+    return Compiled(source, addr, init, s.code, shifts, a_kinds, idle,
+                    any(f.get("sh_dt") for f in s.code))

@@ -180,8 +180,9 @@ ANGLE_FRAC = 32                 # binary angle: 2**32 = one turn
 ATAN_TABLE = atan_table(CORDIC_ITERATIONS, ANGLE_FRAC)
 CORDIC_GAIN = cordic_gain(CORDIC_ITERATIONS)
 
-# dt = DT_MANT * 2**-(23 + DT_EXTRA): a 17-bit mantissa for every rate
-DT_EXTRA = tuple(0 if f < 128 else 1 for f in RATES_HZ)
+# dt = DT_MANT * 2**-(23 + DT_EXTRA): one format, 2**-24 s, for every rate (mantissas of 16-18
+# bits; one format means one product shift per dt product)
+DT_EXTRA = tuple(1 for f in RATES_HZ)
 DT_MANT = tuple(round(2 ** (23 + x) / f) for f, x in zip(RATES_HZ, DT_EXTRA))
 
 # defaults of the scale registers (value 0): thesis conversions, section 3.4
@@ -215,13 +216,16 @@ def seed_program(r=0.3, q_angle=0.001, q_gyro=0.003, p0=1.0):
     rates = [Mac(R(f"nd{k}"), Conv(ch, sg < 0, REG["gyro_offset_pitch"] + k),
                  Scale(REG["gyro_scale_pitch"] + k, True), R(f"bias{k}"), 0, 35, sub=True)
              for k, (ch, sg) in enumerate(gyros)]
+    # dts, 2 dts and 4 dts: each dt product below then shifts by the same 24 bits
     front = (Mac(R("dts"), Step(), dtm, zero, 0, 35), *acc, *rates,
+             Mac(R("dts2"), R("dts"), Const(2), zero, 0, 35),
+             Mac(R("dts4"), R("dts"), Const(4), zero, 0, 35),
              Mac(R("thr"), Const(k2c), Cal(REG["acc_min"]), zero, 8, 32),
              Mac(R("kbx"), Const(-kc), R("b0"), zero, 16, 32),
              Mac(R("kby"), Const(kc), R("b1"), zero, 16, 32),
-             *(Mac(R(f"a{k}"), R("dts"), R(f"nd{k}"), R(f"a{k}"), DtShift(21), 32, sub=True)
+             *(Mac(R(f"a{k}"), R("dts4"), R(f"nd{k}"), R(f"a{k}"), DtShift(23), 32, sub=True)
                for k in range(2)))
-    predict = (Mac(R("p00"), R("dts"), R("p01"), R("p00"), DtShift(22), 35, sub=True),
+    predict = (Mac(R("p00"), R("dts2"), R("p01"), R("p00"), DtShift(23), 35, sub=True),
                Mac(R("p00"), Step(), dtqa, R("p00"), 0, 35),
                Mac(R("p01"), R("dts"), R("p11"), R("p01"), DtShift(23), 35, sub=True),
                Mac(R("p11"), Step(), dtqg, R("p11"), 0, 35),

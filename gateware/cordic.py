@@ -94,17 +94,18 @@ class CordicVectoring(wiring.Component):
 
 
 class CordicVectoringPair(wiring.Component):
-    """Two independent vectoring CORDICs sharing one shifter pair and one adder set.
+    """Two independent vectoring CORDICs sharing one shifter and one adder set.
 
     Each iteration is split into two pipeline stages (shift, then add) and the two vectors
-    take turns, so both results are ready after 2 * iterations + 2 clocks, as long as two
-    sequential passes. The two vectors' words rotate through two register sets instead of
-    being selected by lane multiplexers: the shifters always read `front`, the adders always
-    update `back` (the vector shifted the clock before) into `front`, and `back` takes
-    `front`. The atan table is a small ROM read one clock ahead. Input `i`: {x0, y0, x1, y1};
-    output `o`: {magnitude0, angle0, magnitude1, angle1} and `raw0`, `raw1` (the final x with
-    its `guard` fraction bits: magnitude = round(raw / 2**guard)); same arithmetic, bit for
-    bit, as `CordicVectoring` on each vector.
+    take turns, so both results are ready 2 * iterations clocks after the second vector
+    arrives. The vectors' words rotate through two register sets instead of being selected
+    by lane multiplexers: the shifter always reads `front`, the adders always update `back`
+    (the vector shifted the clock before) into `front`, and `back` takes `front`; an input
+    vector enters `front` the same way, so loading is the same rotation. The atan table is a
+    small ROM read one clock ahead. Input `i`: {x, y}, two transfers per pass (vector 0, then
+    vector 1, which starts it); output `o`: {magnitude0, angle0, magnitude1, angle1} and
+    `raw0`, `raw1` (the final x with its `guard` fraction bits: magnitude = round(raw /
+    2**guard)); same arithmetic, bit for bit, as `CordicVectoring` on each vector.
     """
 
     def __init__(self, width=26, iterations=22, guard=3, angle_bits=32):
@@ -114,7 +115,7 @@ class CordicVectoringPair(wiring.Component):
         sw = signed(width)
         iw = width + 2 + guard
         super().__init__({
-            "i": In(stream.Signature(data.StructLayout({"x0": sw, "y0": sw, "x1": sw, "y1": sw}))),
+            "i": In(stream.Signature(data.StructLayout({"x": sw, "y": sw}))),
             "o": Out(stream.Signature(data.StructLayout({
                 "magnitude0": unsigned(width + 1), "angle0": signed(angle_bits),
                 "magnitude1": unsigned(width + 1), "angle1": signed(angle_bits),
@@ -127,23 +128,23 @@ class CordicVectoringPair(wiring.Component):
         fx, bx = Signal(signed(iw), name="front_x"), Signal(signed(iw), name="back_x")
         fy, by = Signal(signed(iw + 1), name="front_y"), Signal(signed(iw + 1), name="back_y")
         fz, bz = Signal(signed(ab), name="front_z"), Signal(signed(ab), name="back_z")
-        c = Signal(range(2 * self.iterations + 1))   # clock of the pass, from 1
-        busy = Signal()
+        c = Signal(range(2 * self.iterations + 1))   # clock of the pass from 1, 0 at rest
+        busy, second = Signal(), Signal()
         ys = Signal(signed(iw))      # back's y >> 2n, shifted last clock
         up = Signal()                # back's y < 0
         m.submodules.atan = rom = Memory(shape=signed(ab), depth=self.iterations, init=self.table,
                                          attrs={"ram_style": "block", "rom_style": "block"})
         rd = rom.read_port()
         at = rd.data                 # atan[n] of back's iteration n
-        # the vector shifted at clock c is at iteration c // 2 (vector 1 starts one ahead)
-        m.d.comb += rd.addr.eq(Mux(busy, c[1:], 0))
+        # the vector shifted at clock c is at iteration c // 2 (vector 0 starts one ahead)
+        m.d.comb += rd.addr.eq(c[1:])
         rnd = 1 << (g - 1)
         m.d.comb += [
             self.i.ready.eq(~busy & ~self.o.valid),
-            self.o.payload.raw0.eq(fx), self.o.payload.raw1.eq(bx),
-            self.o.payload.magnitude0.eq((fx + rnd) >> g),
-            self.o.payload.magnitude1.eq((bx + rnd) >> g),
-            self.o.payload.angle0.eq(fz), self.o.payload.angle1.eq(bz),
+            self.o.payload.raw0.eq(bx), self.o.payload.raw1.eq(fx),
+            self.o.payload.magnitude0.eq((bx + rnd) >> g),
+            self.o.payload.magnitude1.eq((fx + rnd) >> g),
+            self.o.payload.angle0.eq(bz), self.o.payload.angle1.eq(fz),
         ]
         with m.If(self.o.valid & self.o.ready):
             m.d.sync += self.o.valid.eq(0)
@@ -151,17 +152,21 @@ class CordicVectoringPair(wiring.Component):
         xn, yn, zn = Signal(signed(iw)), Signal(signed(iw + 1)), Signal(signed(ab))
         m.d.comb += [xn.eq(bx + Mux(up, ~ys, ys) + up), yn.eq(by + Mux(up, bx, ~bx) + ~up),
                      zn.eq(bz + Mux(up, ~at, at) + up)]
+        load = self.i.valid & self.i.ready
         p = self.i.payload
-        with m.If(self.i.valid & self.i.ready):
-            # vector 1 goes to back with its iteration 0 shift (by 0) done: it is added first
-            m.d.sync += [fx.eq(p.x0 << g), fy.eq(p.y0 << g), fz.eq(0),
-                         bx.eq(p.x1 << g), by.eq(p.y1 << g), bz.eq(0),
-                         ys.eq(p.y1 << g), up.eq(p.y1[-1]), c.eq(1), busy.eq(1)]
-        with m.Elif(busy):
+        with m.If(load | busy):
+            # a loaded vector's iteration 0 shift is by 0 (c is 0 at rest): nothing special
             m.d.sync += [ys.eq(CordicVectoring._ashr(m, fy, Cat(Const(0, 1), c[1:]), "ys")[:iw]),
-                         up.eq(fy[-1]), fx.eq(xn), fy.eq(yn << 1), fz.eq(zn),
-                         bx.eq(fx), by.eq(fy), bz.eq(fz), c.eq(c + 1)]
-            # the last add (vector 0, iteration iterations - 1) is this clock
+                         up.eq(fy[-1]), bx.eq(fx), by.eq(fy), bz.eq(fz),
+                         fx.eq(Mux(load, p.x << g, xn)), fy.eq(Mux(load, p.y << g, yn << 1)),
+                         fz.eq(Mux(load, 0, zn))]
+        with m.If(load):
+            m.d.sync += second.eq(~second)
+            with m.If(second):
+                m.d.sync += [c.eq(1), busy.eq(1)]
+        with m.Elif(busy):
+            m.d.sync += c.eq(c + 1)
+            # the last add (vector 1, iteration iterations - 1) is this clock
             with m.If(c == 2 * self.iterations):
-                m.d.sync += [busy.eq(0), self.o.valid.eq(1)]
+                m.d.sync += [busy.eq(0), c.eq(0), self.o.valid.eq(1)]
         return m

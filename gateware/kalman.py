@@ -201,12 +201,8 @@ class KalmanDatapath(wiring.Component):
         neg = ctl.cabs & ra[cw - 1]             # |x|: one carry chain, (x ^ s) + s
         xa = Signal(signed(cw))
         m.d.comb += xa.eq((ra[:cw] ^ neg.replicate(cw)) + neg)
-        x1, y1 = Signal(signed(kp.CORDIC_WIDTH)), Signal(signed(kp.CORDIC_WIDTH))
-        with m.If(ctl.cin == CIN["lane1"]):
-            m.d.sync += [x1.eq(xa), y1.eq(rb)]
-        m.d.comb += [cordic.i.valid.eq(ctl.cin == CIN["go"]),
-                     cordic.i.payload.x0.eq(xa), cordic.i.payload.y0.eq(rb),
-                     cordic.i.payload.x1.eq(x1), cordic.i.payload.y1.eq(y1),
+        m.d.comb += [cordic.i.valid.eq(ctl.cin != CIN["none"]),
+                     cordic.i.payload.x.eq(xa), cordic.i.payload.y.eq(rb),
                      div.start.eq(ctl.dstart), div.num.eq(ra), div.den.eq(rb)]
 
     def _mac(self, m, ctl, st, rd_c):

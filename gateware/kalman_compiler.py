@@ -35,7 +35,7 @@ CAL_BASE = 0
 WRITE_STAGE = 5                 # a result is written at issue + 5, readable from issue + 6
 C_STAGE = 3                     # C is addressed at issue + 3
 CTRL = dict(next=0, idle=1, cwait=2, dwait=3, owait=4, jump=5, jdegen=6)
-CIN = dict(none=0, lane1=1, go=2)
+CIN = dict(none=0, first=1, go=2)     # CORDIC input: vector 0, vector 1 (starts)
 DST = dict(none=0, mem=1, out=2, degen=3)
 A_KINDS = ("mem", "conv", "step", "div", "mag0", "ang0", "mag1", "ang1")
 B_KINDS = ("mem", "scale")
@@ -321,9 +321,9 @@ class _Scheduler:
         for y in (op.y0, op.y1):
             if isinstance(y, kp.Abs):
                 raise ValueError("Abs only on a CORDIC x input")
-        s1 = max(self.t, self.ready(op.x1), self.ready(op.y1),
-                 self.ready(op.x0) - 1, self.ready(op.y0) - 1)
-        for s, x, y, cin in ((s1, op.x1, op.y1, "lane1"), (s1 + 1, op.x0, op.y0, "go")):
+        s1 = max(self.t, self.ready(op.x0), self.ready(op.y0),
+                 self.ready(op.x1) - 1, self.ready(op.y1) - 1)
+        for s, x, y, cin in ((s1, op.x0, op.y0, "first"), (s1 + 1, op.x1, op.y1, "go")):
             f = self.slot(s)
             f.update(cin=CIN[cin], cabs=int(isinstance(x, kp.Abs)))
             self.mem(x, "a", f)

@@ -222,15 +222,22 @@ class KalmanDatapath(wiring.Component):
         m.d.comb += rd_c.addr.eq(ctl[3].c_addr)
         total, sub = Signal(signed(w + 4)), ctl[4].sub ^ ctl[4].dneg
         m.d.sync += total.eq(rd_c.data + Mux(sub, ~win, win) + (rbit ^ sub))
-        res, ovf = Signal(signed(w)), Signal()
+        # saturation to the op's width, bit by bit: the bits from width - 1 up are the sign
+        # (fitting or not), the others the sum's bit when it fits, else the sign's complement
+        res, ovf, fits, sign = Signal(signed(w)), Signal(), Signal(), total[-1]
         with m.Switch(ctl[5].w):
             for idx, width in enumerate(kp.WIDTHS):
                 with m.Case(idx):
                     top = total[width - 1:]
-                    fits = (top == 0) | (top == (1 << len(top)) - 1)
-                    hi, lo = (1 << (width - 1)) - 1, -(1 << (width - 1))
-                    m.d.comb += [ovf.eq(~fits), res.eq(Mux(fits, total[:width].as_signed(),
-                                                            Mux(total[-1], lo, hi)))]
+                    m.d.comb += fits.eq((top == 0) | (top == (1 << len(top)) - 1))
+        m.d.comb += ovf.eq(~fits)
+        for i in range(w):
+            high = [i >= width - 1 for width in kp.WIDTHS]
+            low_bit = Mux(fits, total[i], ~sign)
+            if not any(high):
+                m.d.comb += res[i].eq(low_bit)
+            else:
+                m.d.comb += res[i].eq(Mux(Array(Const(h, 1) for h in high)[ctl[5].w], sign, low_bit))
         return res, ovf
 
     def _write(self, m, ctl, res, ovf, st, wr, ctrl_is):

@@ -192,10 +192,9 @@ class KalmanDatapath(wiring.Component):
         src = dict(mem=ra, conv=diff, step=st.step, div=div.quotient, mag0=q.raw0,
                    ang0=q.angle0, mag1=q.raw1, ang1=q.angle1)
         a = Signal(signed(kp.MUL_W))
-        with m.Switch(ctl.a_kind):
-            for k in self.compiled.a_kinds:
-                with m.Case(k):
-                    m.d.comb += a.eq(src[A_KINDS[k]])
+        used = self.compiled.a_kinds
+        m.d.comb += a.eq(_mux_tree(ctl.a_kind, [A_KINDS[k if k in used else used[0]]
+                                                for k in range(len(A_KINDS))], src.get))
         m.d.sync += [st.ma.eq(a), st.mb.eq(Mux(ctl.b_kind, scale, rb))]
         cw = kp.CORDIC_WIDTH
         neg = ctl.cabs & ra[cw - 1]             # |x|: one carry chain, (x ^ s) + s
@@ -269,6 +268,20 @@ class KalmanDatapath(wiring.Component):
         ]
         with m.If(self.o.valid & self.o.ready):
             m.d.sync += [st.satf.eq(0), st.calf.eq(0)]
+
+
+def _mux_tree(sel, keys, value):
+    """value(keys[sel]) as a binary tree of 2:1 multiplexers on the bits of sel (maps to
+    fewer LUTs than a parallel case on xc2vp); subtrees with equal keys fold away."""
+    level = [(k,) for k in keys]
+    for i in range(len(sel)):
+        if len(level) == 1:
+            break
+        level = [a if a == b else (i, a, b) for a, b in zip(level[::2], level[1::2])]
+
+    def build(node):
+        return value(node[0]) if len(node) == 1 else Mux(sel[node[0]], build(node[2]), build(node[1]))
+    return build(level[0])
 
 
 class _State:

@@ -3,7 +3,7 @@ import pytest
 
 from gateware import kalman_program as kp
 from gateware.kalman_compiler import (ADDR_W, C_STAGE, CAL_BASE, CTRL, DST, WRITE_STAGE,
-                                      compile_program)
+                                      compile_program, lower)
 from protocol.calibration import N_REGISTERS
 
 ONE, ZERO = kp.Const(1), kp.Const(0)
@@ -61,7 +61,30 @@ def _macs(ops):
     ((kp.CordicStart(kp.Reg("a"), kp.Abs(kp.Reg("b")), kp.Reg("c"), kp.Reg("d")),), "Abs only"),
     (tuple(kp.Mac(kp.Reg(f"r{k}"), kp.Const(k + 7), ONE, ZERO, 0, 35) for k in range(60)),
      "register file words"),
+    ((kp.Mac(kp.Reg("x"), kp.CordicOut(0, "mag"), kp.Const(2), ZERO, 0, 35),), "Const\\(1\\) and shift 0"),
+    ((kp.Mac(kp.Reg("x"), kp.CordicOut(1, "mag"), ONE, ZERO, 3, 35),), "Const\\(1\\) and shift 0"),
+    ((kp.Mac(kp.Reg("x"), kp.DivOut(), ONE, ZERO, 2, 35),), "DivOut needs shift 0"),
+    ((kp.Mac(kp.Reg("x"), ONE, kp.DivOut(), ZERO, 0, 35),), "A operands only"),
 ])
 def test_refused_programs(sample, match):
     with pytest.raises(ValueError, match=match):
         compile_program(kp.Program("bad", (), sample))
+
+
+def test_lowering_keeps_results_and_merges_shifts():
+    """lower(): every rescaled op computes the same product window (v 2^k at shift s + k),
+    the magnitude reads shift by the guard, and the seed program needs 5 product shifts."""
+    low = lower(kp.SEED)
+    pairs = list(zip(_macs(kp.SEED.reset + kp.SEED.sample), _macs(low.reset + low.sample)))
+    assert len(pairs) == sum(1 for _ in _macs(kp.SEED.reset + kp.SEED.sample))
+    for src, op in pairs:
+        sh = src.shift.base + kp.DT_EXTRA[0] if isinstance(src.shift, kp.DtShift) else src.shift
+        if isinstance(src.a, kp.CordicOut) and src.a.what == "mag":
+            sh = kp.CORDIC_GUARD            # the raw x with its guard bits, rounded by the MAC
+        (f0, f1) = ("b", "a") if isinstance(src.b, kp.Const) else ("a", "b")
+        k = op.shift - sh
+        assert k >= 0 and getattr(op, f1) == getattr(src, f1)
+        assert getattr(op, f0) == getattr(src, f0) if k == 0 else \
+            getattr(op, f0).value == getattr(src, f0).value << k
+        assert (op.dst, op.c, op.width, op.sub) == (src.dst, src.c, src.width, src.sub)
+    assert compile_program(kp.SEED).shifts == (0, 8, 24, 34, 36)

@@ -36,7 +36,7 @@ Ctl = data.StructLayout({
 
 class SerialDivider(wiring.Component):
     """|trunc(num * 2**frac / den)| for den > 0 and its sign, one quotient bit per clock
-    (restoring, one subtractor); |num| >= den saturates to 2**frac - 1. `done` frac + 2 clocks
+    (restoring, one subtractor); |num| >= den saturates to 2**frac - 1. `done` frac + 3 clocks
     after `start`. The sign is not applied here: the datapath's accumulate adder does it
     (gateware.kalman_compiler: a DivOut operand flips its op's add/subtract)."""
 
@@ -56,12 +56,16 @@ class SerialDivider(wiring.Component):
         diff = Signal(signed(w + 2))
         m.d.comb += diff.eq(rem2 - den)
         ge = ~diff[-1]
-        with m.If(self.start):
-            s = self.num[-1]
+        nreg, load = Signal(signed(w)), Signal()
+        with m.If(self.start):                  # the operands straight from the read ports
+            m.d.sync += [nreg.eq(self.num), den.eq(self.den), load.eq(1), busy.eq(0),
+                         self.done.eq(0)]
+        with m.Elif(load):                      # |num| in its own clock: one carry chain
+            s = nreg[-1]
             mag = Signal(w + 1)
-            m.d.comb += mag.eq((self.num.as_unsigned() ^ s.replicate(w)) + s)   # one carry chain
-            m.d.sync += [rem.eq(mag[1:]), lsb.eq(mag[0]), den.eq(self.den), self.negative.eq(s),
-                         first.eq(1), cnt.eq(0), busy.eq(1), self.done.eq(0)]
+            m.d.comb += mag.eq((nreg.as_unsigned() ^ s.replicate(w)) + s)
+            m.d.sync += [rem.eq(mag[1:]), lsb.eq(mag[0]), self.negative.eq(s), load.eq(0),
+                         first.eq(1), cnt.eq(0), busy.eq(1)]
         with m.Elif(busy):
             m.d.sync += [rem.eq(Mux(ge, diff, rem2)), lsb.eq(0), first.eq(0), cnt.eq(cnt + 1)]
             with m.If(first):

@@ -42,9 +42,9 @@ B_KINDS = ("mem", "scale")
 PC_W = 8
 # unit latencies, from the instruction slot that starts a unit to the clock its wait ends
 # (gateware.cordic.CordicVectoringPair: accepted at slot + 1, 2 * iterations clocks;
-# gateware.kalman.SerialDivider: started at slot + 1, done frac + 2 clocks later)
+# gateware.kalman.SerialDivider: started at slot + 1, done frac + 3 clocks later)
 CORDIC_DONE = 2 * kp.CORDIC_ITERATIONS + 2
-DIV_DONE = kp.DIV_FRAC + 3
+DIV_DONE = kp.DIV_FRAC + 4
 
 Instr = data.StructLayout({
     "issue": 1, "a_kind": 3, "a_addr": ADDR_W, "a_rate": 1, "raw": 3, "neg": 1,

@@ -188,7 +188,7 @@ def test_sample_cycles_match_the_compiled_schedule(degenerate):
 
 def test_divider_magnitude_and_sign_match_the_model():
     """SerialDivider alone: |quotient| and its sign (applied by the MAC) equal the model's
-    divide, saturation and both signs included, in frac + 1 clocks after the start edge."""
+    divide, saturation and both signs included, in frac + 2 clocks after the start edge."""
     import random
     from gateware.kalman import SerialDivider
     from gateware.kalman_model import divide
@@ -218,4 +218,4 @@ def test_divider_magnitude_and_sign_match_the_model():
     sim.add_testbench(tb)
     sim.run()
     assert [q for q, _ in out] == [divide(n, d, 34) for n, d in cases]
-    assert {k for _, k in out} == {35}
+    assert {k for _, k in out} == {36}

@@ -1,10 +1,14 @@
 """FrameBoundaryMerge: IMU bytes and the FPGA's attitude frames onto one PC link.
 
 IMU bytes always win: one waiting is sent next, so none is ever dropped here, and one is
-delayed at most by the rest of an attitude frame already on the wire. An attitude frame is
+delayed at most by the rest of an attitude frame already offered. An attitude frame is
 only started between IMU frames (a good frame has just ended and no IMU byte has come
-since), and once started it goes out whole, so the PC stream never holds an attitude byte
-inside an IMU frame. An attitude frame that finds no such gap is discarded and counted.
+since), and once its first byte is offered on `o` it goes out whole (`o` keeps the stream
+rules: an offered byte stays until taken, even if an IMU byte arrives meanwhile; that IMU
+byte waits in the FIFO), so the PC stream never holds an attitude byte inside an IMU frame.
+An attitude frame that finds no such gap (an IMU byte has come since the last frame ended)
+is discarded at once and counted, IMU bytes going on meanwhile, so the frame source never
+waits for a gap that may come only after its sample is stale.
 
 The same component carries the relay's status frames (`frame_len=STATUS_LEN`, `drop=False`):
 a status frame that finds no gap waits for the next one instead of being discarded, and the
@@ -53,7 +57,8 @@ class FrameBoundaryMerge(wiring.Component):
         count = lambda ctr: saturating_increment(m, ctr)     # noqa: E731
 
         att_taken = self.att.valid & self.att.ready
-        with m.If(drain != 0):
+        with m.If(drain != 0):                  # discarding a frame; IMU bytes go on
+            wiring.connect(m, wiring.flipped(self.imu), wiring.flipped(self.o))
             m.d.comb += self.att.ready.eq(1)
             with m.If(att_taken):
                 m.d.sync += drain.eq(drain - 1)
@@ -61,15 +66,21 @@ class FrameBoundaryMerge(wiring.Component):
             wiring.connect(m, wiring.flipped(self.att), wiring.flipped(self.o))
             with m.If(att_taken):
                 m.d.sync += left.eq(left - 1)
+                with m.If(left == self.frame_len):      # the held first byte went out
+                    count(self.att_sent)
+        with m.Elif(self.att.valid & ~gap & self.drop):    # it would split an IMU frame:
+            wiring.connect(m, wiring.flipped(self.imu), wiring.flipped(self.o))   # discard it
+            m.d.comb += self.att.ready.eq(1)
+            m.d.sync += drain.eq(self.frame_len - 1)
+            count(self.att_dropped)
         with m.Elif(self.imu.valid):
             wiring.connect(m, wiring.flipped(self.imu), wiring.flipped(self.o))
         with m.Elif(self.att.valid & gap):      # the first byte of a frame, in a gap
             wiring.connect(m, wiring.flipped(self.att), wiring.flipped(self.o))
+            m.d.sync += gap.eq(0)
             with m.If(att_taken):
-                m.d.sync += [left.eq(self.frame_len - 1), gap.eq(0)]
+                m.d.sync += left.eq(self.frame_len - 1)
                 count(self.att_sent)
-        with m.Elif(self.att.valid & self.drop):   # no gap: this frame would split an IMU frame
-            m.d.comb += self.att.ready.eq(1)
-            m.d.sync += drain.eq(self.frame_len - 1)
-            count(self.att_dropped)
+            with m.Else():                      # offered: the frame is committed (stream rules)
+                m.d.sync += left.eq(self.frame_len)
         return m

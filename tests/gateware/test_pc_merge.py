@@ -11,12 +11,14 @@ N = 4          # a short attitude "frame" keeps the cases readable
 
 def run(events, cycles=200, seed=0):
     """events: {cycle: ("imu", byte) | ("end",) | ("att", bytes)}; the sink takes a byte
-    every third cycle. Returns the bytes out and the counters."""
+    every third cycle. Returns the bytes out and the counters; checks the stream rules on
+    `o` on every cycle (an offered byte stays, unchanged, until taken)."""
     dut = FrameBoundaryMerge(frame_len=N)
     out, imu_q, att_q = [], [], []
     res = {}
 
     async def tb(ctx):
+        waiting = None
         for cyc in range(cycles):
             ev = events.get(cyc, ())
             ctx.set(dut.frame_end, 1 if ev and ev[0] == "end" else 0)
@@ -30,6 +32,10 @@ def run(events, cycles=200, seed=0):
             ctx.set(dut.att.valid, bool(att_q))
             ctx.set(dut.att.payload, att_q[0] if att_q else 0)
             ctx.set(dut.o.ready, cyc % 3 == 0)
+            if waiting is not None:
+                assert (ctx.get(dut.o.valid), ctx.get(dut.o.payload)) == (1, waiting), cyc
+            offered = ctx.get(dut.o.valid) and not ctx.get(dut.o.ready)
+            waiting = ctx.get(dut.o.payload) if offered else None
             if ctx.get(dut.o.valid) and ctx.get(dut.o.ready):
                 out.append(ctx.get(dut.o.payload))
             if ctx.get(dut.imu.ready) and imu_q:
@@ -51,6 +57,16 @@ def test_attitude_frame_goes_out_whole_in_a_gap():
           14: ("imu", 3)}            # an IMU byte arriving mid attitude frame waits
     out, res = run(ev)
     assert out == [1, 2, 0xA0, 0xA1, 0xA2, 0xA3, 3]
+    assert res == dict(sent=1, dropped=0)
+
+
+def test_offered_attitude_byte_is_held_when_an_imu_byte_arrives():
+    """docs/formal.md, finding 1: the first attitude byte is offered in a gap at cycle 7
+    while the sink is not ready (it takes on cycles divisible by 3); an IMU byte arrives at
+    cycle 8. The offer stays, the frame goes out whole, then the IMU byte."""
+    ev = {0: ("imu", 1), 3: ("end",), 7: ("att", [0xA0, 0xA1, 0xA2, 0xA3]), 8: ("imu", 2)}
+    out, res = run(ev, cycles=60)
+    assert out == [1, 0xA0, 0xA1, 0xA2, 0xA3, 2]
     assert res == dict(sent=1, dropped=0)
 
 

@@ -41,7 +41,8 @@ def run_board(pc_bytes, imu_frames, period):
         for i, (c, s) in enumerate(imu_frames):
             line = line_transitions(encode_frame(c, s), CPB, start=start + i * period - now)
             now += await drive_line(ctx, dut.imu_rx, line)
-        await ctx.tick().repeat(int(max(period, 20 * 10 * CPB)))   # the last attitude frame
+        # the last attitude frame, behind at most one attitude frame's worth of IMU bytes
+        await ctx.tick().repeat(int(max(period, 32 * 10 * CPB)))
         seen.update(sent=ctx.get(dut.pc_merge.att_sent), dropped=ctx.get(dut.pc_merge.att_dropped),
                     good=ctx.get(dut.framer.good_frames), cal=ctx.get(dut.calib_command.good))
 
@@ -83,8 +84,11 @@ def test_calibration_command_writes_the_datapath_register():
 
 
 def test_back_to_back_imu_frames_are_never_split_or_delayed_away():
-    """At full IMU line load there is no gap: every IMU byte still goes out, in order, and
-    no attitude byte lands inside an IMU frame (those attitude frames are dropped)."""
+    """At full IMU line load: every IMU byte still goes out, in order, and no attitude byte
+    lands inside an IMU frame. The first attitude frame goes out in the gap after the first
+    IMU frame (the IMU bytes then queue behind it in the FIFO), each later one finds the next
+    IMU frame already begun and is dropped at once (the datapath never waits), the last goes
+    out after the stream ends."""
     rng = random.Random(5)
     imu = frames(rng, 6)
     frame_clocks = 16 * 10 * CPB
@@ -96,7 +100,7 @@ def test_back_to_back_imu_frames_are_never_split_or_delayed_away():
     for off in sorted(log.att_offset, reverse=True):
         del imu_only[off:off + 15]
     assert bytes(imu_only) == b"".join(encode_frame(c, s) for c, s in imu)
-    assert seen["sent"] + seen["dropped"] == 6 and seen["dropped"] >= 5
+    assert (seen["sent"], seen["dropped"]) == (2, 4) == (len(log.att_offset), 6 - 2)
 
 
 @pytest.mark.parametrize("rate, pc_baud, ok", [(300, 115200, True), (500, 115200, False),

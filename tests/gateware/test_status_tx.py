@@ -84,8 +84,10 @@ def test_status_merge_waits_for_a_gap_instead_of_dropping():
 
 
 def test_relay_answers_request_between_frames_and_keeps_it_from_the_imu():
-    """Two IMU frames, a request byte and a config byte from the PC mid-frame: the status
-    frame comes after the IMU frame, counts it, and only the config byte reaches the IMU."""
+    """Two IMU frames back to back, a request byte and a config byte from the PC mid-frame:
+    the status frame comes in the gap after the first IMU frame (offered there, it is held
+    until the PC transmitter takes it while the second frame waits in the FIFO), counts it,
+    and only the config byte reaches the IMU."""
     dut = relay(status=True, status_period_s=0)
     pc, imu = LineMonitor(dut.pc_tx), LineMonitor(dut.imu_tx)
     data = encode_frame(1, [0x53] * 6) + encode_frame(2, [512] * 6)
@@ -104,11 +106,11 @@ def test_relay_answers_request_between_frames_and_keeps_it_from_the_imu():
     out = bytes(b for b, _ in pc.decode(CPB))
     dec = StreamDecoder()
     frames = dec.feed(out) + dec.finish()
-    assert out[:32] == data and dec.stats.skipped_bytes == 0
-    assert [type(f).__name__ for f in frames] == ["ImuFrame", "ImuFrame", "RelayStatus"]
-    st = frames[2]
-    assert st.seq == 0 and st.counters["framer_good"] == 2
-    assert sum(st.counters.values()) - 2 == st.counters["framer_resyncs"] <= 1
+    assert out[:16] + out[16 + STATUS_LEN:] == data and dec.stats.skipped_bytes == 0
+    assert [type(f).__name__ for f in frames] == ["ImuFrame", "RelayStatus", "ImuFrame"]
+    st = frames[1]
+    assert st.seq == 0 and st.counters["framer_good"] == 1
+    assert sum(st.counters.values()) - 1 == st.counters["framer_resyncs"] == 1   # the first lock
     assert [b for b, _ in imu.decode(CPB)] == [0x13]
 
 

@@ -36,7 +36,8 @@ Ctl = data.StructLayout({
 
 class SerialDivider(wiring.Component):
     """trunc(num * 2**frac / den) for den > 0, one quotient bit per clock (restoring);
-    |num| >= den saturates to +-(2**frac - 1). `done` frac + 2 clocks after `start`."""
+    |num| >= den saturates to +-(2**frac - 1), and so does den <= 0 (as in the model: a
+    diverged covariance gives one). `done` frac + 2 clocks after `start`."""
 
     def __init__(self, frac, width):
         self.frac, self.width = frac, width
@@ -57,7 +58,8 @@ class SerialDivider(wiring.Component):
             m.d.sync += [rem.eq(Mux(n[-1], -n, n)), den.eq(self.den), neg.eq(n[-1]), quo.eq(0),
                          cnt.eq(0), check.eq(1), busy.eq(0), self.done.eq(0)]
         with m.Elif(check):                     # its own clock: one carry chain per path
-            m.d.sync += [over.eq(rem >= den), check.eq(0), busy.eq(1)]
+            # den is kept unsigned: its top bit is the sign of a negative one
+            m.d.sync += [over.eq((rem >= den) | den[-1]), check.eq(0), busy.eq(1)]
         with m.Elif(busy):
             m.d.sync += [rem.eq(Mux(ge, diff, rem2)), quo.eq(Cat(ge, quo)), cnt.eq(cnt + 1)]
             with m.If(cnt == self.frac - 1):

@@ -36,7 +36,7 @@ WIRE = ("imu_framing_errors", "imu_breaks", "imu_overruns")
 FRAMER = ("framer_bad", "framer_resyncs", "framer_missing")
 WHERE = ("imu_wire", "fifo", "framer", "pc_link", "counter_gap")
 
-__all__ = ["account", "frame_positions", "telemetry", "WHERE"]
+__all__ = ["account", "frame_positions", "imu_part", "telemetry", "WHERE"]
 
 
 def _valid_imu(buf, p):
@@ -77,6 +77,20 @@ def frame_positions(buf, other=None):
                 continue
         p += 1
     return out
+
+
+def imu_part(pc_bytes):
+    """The PC stream with the relay's own frames (attitude, status) that the host decoder
+    finds taken out: the IMU bytes the relay forwarded (on a clean line, what the IMU sent)."""
+    from protocol.decode import decode_bytes
+    log = decode_bytes(bytes(pc_bytes))
+    cuts = sorted([(int(o), ATT_LEN) for o in log.att_offset]
+                  + [(int(o), STATUS_LEN) for o in log.status_offset])
+    keep, p = bytearray(), 0
+    for off, n in cuts:
+        keep += pc_bytes[p:off]
+        p = off + n
+    return bytes(keep + pc_bytes[p:])
 
 
 def _sent_frames(imu_bytes, starts_ps, bit_ps):

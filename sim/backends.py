@@ -24,6 +24,7 @@ from protocol.attitude import ATT_LEN
 from protocol.status import STATUS_LEN
 from sim.uart_line import PS, LineReceiver, byte_transitions
 from sim.uart_line import to_ps as _ps
+from sim.accounting import imu_part
 
 __all__ = ["Scenario", "default_clock", "AMARANTH_CLOCK_X", "drive", "summarize", "finish", "truth_for", "bounce_pattern", "BACKENDS",
            "run_backend", "run_amaranth", "COUNTER_NAMES", "ATT_COUNTER_NAMES"]
@@ -363,19 +364,10 @@ def summarize(out, backend):
         "model_cpu_s": None if out["model_cpu_s"] is None else round(out["model_cpu_s"], 3),
         "pc_bytes": pc, **acc,
         **({"stopped_early_s": out["stopped_ps"] / PS} if out.get("stopped_ps") is not None else {}),
-        **({"stream_identical_without_status": _without_status(pc) == out["imu_bytes"]}
+        # (the attitude frames of a --kalman relay taken out too)
+        **({"stream_identical_without_status": imu_part(pc) == out["imu_bytes"]}
            if relay.status else {}),
     }
-
-
-def _without_status(pc):
-    """The PC stream with the status frames the decoder finds taken out."""
-    from protocol.decode import decode_bytes
-    keep, p = bytearray(), 0
-    for off in decode_bytes(pc).status_offset.tolist():
-        keep += pc[p:off]
-        p = off + STATUS_LEN
-    return bytes(keep + pc[p:])
 
 
 def accounting(out):

@@ -138,7 +138,8 @@ def report_lines(s, imu="model"):
            f"{s['sensitivity_g']:g} g; relay clock {s['clk_freq'] / 1e6:g} MHz, IMU line "
            f"{s['imu_baud_actual']:.0f} baud")
     yield f"  config bytes on imu_tx: {' '.join(f'0x{b:02x}' for b in s['config_bytes']) or 'none'}"
-    same = ("+ attitude frames" if s.get("kalman")
+    same = ("+ attitude frames" + (" + status frames" if "stream_identical_without_status" in s
+                                    else "") if s.get("kalman")
             else ("+ status frames, IMU bytes " + ("identical" if s["stream_identical_without_status"]
                                                     else "DIFFERENT"))
             if "stream_identical_without_status" in s
@@ -152,7 +153,7 @@ def report_lines(s, imu="model"):
         m, fl = s["pc_merge"], s["fpga_vs_float_max_deg"]
         rms, mx = s["fpga_vs_truth_rms_deg"], s["fpga_vs_truth_max_deg"]
         yield (f"  attitude frames {s['attitude_frames']} (merge: sent {m['att_sent']}, dropped "
-               f"{m['att_dropped']}); IMU stream without them "
+               f"{m['att_dropped']}); IMU stream without the relay's frames "
                f"{'identical' if s['stream_identical_without_attitude'] else 'DIFFERENT'}")
         yield (f"  FPGA vs bit-exact model: {s['fpga_vs_model_mismatches']} mismatches; vs float "
                f"seed filter: max {fl['pitch']} deg pitch, {fl['roll']} deg roll")

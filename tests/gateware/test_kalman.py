@@ -155,3 +155,36 @@ def test_dt_follows_rate_change_and_counter_gaps_bit_exact():
     from gateware.kalman_model import counter_step
     assert counter_step(31, 29) == 2 and counter_step(360, 59) == 255
     assert counter_step(2, 32760) == 10 and counter_step(5, None) == 1
+
+
+def test_divider_matches_the_model_also_for_denominators_not_positive():
+    """A corrupted sample accepted by the framer (the stock frame has no check) can drive the
+    covariance negative, so the divider sees den <= 0 (found in a --kalman --faults board
+    run): it saturates as the model does, instead of dividing by the unsigned den."""
+    import random
+
+    from gateware.kalman import SerialDivider
+    from gateware.kalman_model import divide
+    from gateware.kalman_program import DIV_FRAC, MUL_W
+    rng, lim = random.Random(2), 1 << (MUL_W - 1)
+    cases = [(-1331164328, -1331164328), (17179869183, -4065336880), (5, 0), (-5, 0), (0, -1),
+             (0, 0), (-lim, -1), (lim - 1, -lim), (100, 1000), (-368418918, 1001990369)]
+    cases += [(rng.randrange(-lim, lim), rng.randrange(-lim, lim)) for _ in range(30)]
+    dut = SerialDivider(DIV_FRAC, MUL_W)
+    got = []
+
+    async def tb(ctx):
+        for n, d in cases:
+            ctx.set(dut.num, n)
+            ctx.set(dut.den, d)
+            ctx.set(dut.start, 1)
+            await ctx.tick()
+            ctx.set(dut.start, 0)
+            await ctx.tick().until(dut.done)
+            got.append(ctx.get(dut.quotient))
+
+    sim = Simulator(dut)
+    sim.add_clock(1e-6)
+    sim.add_testbench(tb)
+    sim.run()
+    assert got == [divide(n, d, DIV_FRAC) for n, d in cases]

@@ -10,6 +10,7 @@ from protocol.decode import decode_bytes
 from protocol import config_byte, encode_frame
 from protocol.attitude import Attitude, encode_attitude
 from protocol.calibration import REG, encode_calibration
+from protocol.status import STATUS_LEN
 
 from sim.testbench import LineMonitor, drive_line, line_transitions, run_sim
 
@@ -20,18 +21,19 @@ RATE = 150                    # frames/s the scaled board is built for
 PERIOD = CLK / RATE           # clocks per frame period
 
 
-def relay():
+def relay(**status):
     return IMURelay(RelayConfig(clk_freq=CLK, imu_baud=BAUD, pc_baud=BAUD, debounce_ms=0.1,
-                                kalman=True, max_frame_rate=RATE))
+                                kalman=True, max_frame_rate=RATE, **status))
 
 
 def frames(rng, n):
     return [(c, [rng.randrange(300, 724) for _ in range(6)]) for c in range(n)]
 
 
-def run_board(pc_bytes, imu_frames, period):
-    """pc_bytes on pc_rx first, then the frames on imu_rx one per `period` clocks."""
-    dut = relay()
+def run_board(pc_bytes, imu_frames, period, tail=0, **status):
+    """pc_bytes on pc_rx first, then the frames on imu_rx one per `period` clocks, then at
+    least `tail` clocks."""
+    dut = relay(**status)
     mon = LineMonitor(dut.pc_tx)
     seen = {}
 
@@ -42,7 +44,7 @@ def run_board(pc_bytes, imu_frames, period):
             line = line_transitions(encode_frame(c, s), CPB, start=start + i * period - now)
             now += await drive_line(ctx, dut.imu_rx, line)
         # the last attitude frame, behind at most one attitude frame's worth of IMU bytes
-        await ctx.tick().repeat(int(max(period, 32 * 10 * CPB)))
+        await ctx.tick().repeat(int(max(period, 32 * 10 * CPB, tail)))
         seen.update(sent=ctx.get(dut.pc_merge.att_sent), dropped=ctx.get(dut.pc_merge.att_dropped),
                     good=ctx.get(dut.framer.good_frames), cal=ctx.get(dut.calib_command.good))
 
@@ -101,6 +103,36 @@ def test_back_to_back_imu_frames_are_never_split_or_delayed_away():
         del imu_only[off:off + 15]
     assert bytes(imu_only) == b"".join(encode_frame(c, s) for c, s in imu)
     assert (seen["sent"], seen["dropped"]) == (2, 4) == (len(log.att_offset), 6 - 2)
+
+
+def test_attitude_and_status_frames_share_the_pc_link():
+    """--kalman --status (status every 11 ms and on a request byte): the PC stream is the IMU
+    stream with whole attitude and status frames between IMU frames; every attitude frame sent
+    is the model's; every status frame decodes (CRC good), none lost (consecutive sequence
+    numbers), and counts exactly the IMU and attitude frames before it on the stream."""
+    rng = random.Random(6)
+    imu = frames(rng, 6)
+    cfg = bytes((config_byte(1, 3), 0x05))       # 2 g, 300 Hz, then a status request
+    pc, seen = run_board(cfg, imu, PERIOD, tail=2 * PERIOD, status=True, status_period_s=0.011)
+    log = decode_bytes(pc)
+    assert [int(c) for c in log.counter] == [c for c, _ in imu]
+    # nothing skipped but, at the end, the start of a periodic status frame still on the wire
+    end = max(int(log.status_offset[-1]) + STATUS_LEN, int(log.att_offset[-1]) + 15)
+    assert pc[end:] == b"" or (pc[end] == 0x53 and len(pc) - end < STATUS_LEN)
+    assert log.stats.bad_frames == 0 and log.stats.skipped_bytes == len(pc) - end
+    from sim.accounting import imu_part
+    assert imu_part(pc[:end]) == b"".join(encode_frame(c, s) for c, s in imu)
+    model = KalmanModel(rate_index=3, sensitivity_index=1)
+    want = {c: Attitude(*model.step(c, s, gap=i == 0)) for i, (c, s) in enumerate(imu)}
+    got = [f for f in log.frames() if isinstance(f, Attitude)]
+    assert got and all(a == want[a.counter] for a in got)
+    assert seen["sent"] == len(got) and seen["sent"] + seen["dropped"] == len(imu)
+    assert [st.seq for st in log.status] == list(range(len(log.status))) and len(log.status) >= 4
+    for off, st in zip(log.status_offset.tolist(), log.status):
+        assert st.counters["framer_good"] == sum(int(o) < off for o in log.offset)
+        assert st.counters["att_sent"] == sum(int(o) < off for o in log.att_offset)
+        assert st.counters["att_sent"] + st.counters["att_dropped"] <= st.counters["framer_good"]
+    assert log.status[-1].counters["att_dropped"] == seen["dropped"]
 
 
 @pytest.mark.parametrize("rate, pc_baud, ok", [(300, 115200, True), (500, 115200, False),

@@ -78,6 +78,7 @@ class _Progress:
 BAUD = bounded(int, 50, 12_000_000)         # what pyserial and USB adapters can be asked for
 SEED = bounded(int, 0, 2**32 - 1)           # numpy's seed range
 RECORD_SECONDS = positive(float, maximum=10_000_000)
+STATUS_REQUEST_S = bounded(float, 0, 3600)    # 0: at the start and at the stop only
 SIM_SECONDS_MAX = 3600.0                    # the firmware model keeps every byte in memory
 SKIP = bounded(int, 0, 10**9)
 ANALYZE_RATE = positive(float, maximum=100_000)
@@ -159,6 +160,10 @@ def cmd_record(args):
     if args.calibration:                # a wrong file fails now, not after the recording
         from host.calibration import Calibration
         Calibration.load(args.calibration)
+    if args.status_request_s is not None and args.sim is not None and (
+            args.backend == "model" or not args.status):
+        raise ConfigError("--status-request-s asks the relay for status frames: with --sim give "
+                          "--backend amaranth, icarus or verilator and --status")
     if args.sim is not None:
         return _record_sim(args)
     ignored = [o for o, v in (("--backend", args.backend != "model"), ("--seed", args.seed != 0))
@@ -183,31 +188,38 @@ def _record_port(args, flag):
             raise HostError("give both --sensitivity and --rate to configure the IMU")
         config = serial_io.config_message(args.sensitivity, args.rate, stock=args.stock, run=args.stock)
     tracked = ConfigTracker().feed(config)
+    every = args.status_request_s
+    requests = _StatusRequests(every)
     port = serial_io.open_port(args.port, args.baud)
     dec, prog = StreamDecoder(), _Progress(args.quiet)
     writer = lost_port = None
     clock = []                      # (arrival time, frames so far): the measured frame rate
     try:
         meta = make_meta(f"serial:{args.port}", rate_hz=tracked.rate_hz,
-                         sensitivity_g=tracked.sensitivity_g, config_bytes=config, baud=args.baud)
+                         sensitivity_g=tracked.sensitivity_g, config_bytes=config, baud=args.baud,
+                         **({"status_request_s": every} if every is not None else {}))
         writer = LogWriter(args.output, meta, force=args.force)
         if config:
             serial_io.send(port, config)
         deadline = None if args.seconds is None else time.monotonic() + args.seconds
         try:
+            requests.start(port)
             while not flag.stop and (deadline is None or time.monotonic() < deadline):
+                requests.poll(port)
                 data = serial_io.read_some(port)
                 writer.write(data)
                 if dec.feed(data):
                     clock.append((time.monotonic(), dec.stats.frames))
                 prog.update(writer.bytes, dec.stats)
+            requests.stop(port)         # the counters at the end, read in by the drain
             _drain(port, writer, dec)
         except serial_io.PortError as e:    # unplugged: keep what came, then report
             lost_port = e
     finally:
         port.close()
         if writer is not None:
-            extra = {"stopped": _now(), "bytes": writer.bytes}
+            extra = {"stopped": _now(), "bytes": writer.bytes,
+                     **({"status_requests": requests.sent} if every is not None else {})}
             if len(clock) >= 2 and clock[-1][0] - clock[0][0] > 0.5:
                 extra["measured_rate_hz"] = round((clock[-1][1] - clock[0][1])
                                                   / (clock[-1][0] - clock[0][0]), 2)
@@ -219,6 +231,51 @@ def _record_port(args, flag):
     if lost_port is not None:
         raise HostError(f"{lost_port}; recording stopped, everything received is kept")
     return 0
+
+
+class _StatusRequests:
+    """record --status-request-s: the status request byte (protocol.status.STATUS_REQUEST) at
+    the start, every `every` seconds (0: never in between) and at the stop."""
+
+    def __init__(self, every):
+        self.every, self.sent, self.next = every, 0, None
+
+    def _send(self, port):
+        from host import serial_io
+        from protocol.status import STATUS_REQUEST
+        serial_io.send(port, bytes((STATUS_REQUEST,)))
+        self.sent += 1
+
+    def start(self, port):
+        if self.every is not None:
+            self._send(port)
+            self.next = time.monotonic() + self.every if self.every else None
+
+    def poll(self, port):
+        if self.next is not None and time.monotonic() >= self.next:
+            self._send(port)
+            self.next = max(self.next + self.every, time.monotonic())  # no burst after a stall
+
+    def stop(self, port):
+        if self.every is not None:
+            self._send(port)
+
+
+def sim_status_requests(seconds, every, first=0.01, last_before=0.02):
+    """Times of record --sim's status requests: at `first` s (the relay answers during the
+    IMU's power-up too), every `every` s (0: none in between) and `last_before` s before the
+    end (so that the answer is in the stream)."""
+    end = max(first, seconds - last_before)
+    times = [first]
+    if every:
+        k = 1
+        while k * every < end - 1e-9:
+            if k * every > first:
+                times.append(round(k * every, 9))
+            k += 1
+    if end > times[-1] + 1e-9:
+        times.append(end)
+    return times
 
 
 RATE_CHOICES = sorted(set(RATES_HZ) | set(RATE_KEYS))
@@ -244,7 +301,7 @@ SIM_BACKENDS = ("model", "amaranth", "icarus", "verilator")
 
 
 def _sim_run(motion, seconds, rate_hz, sensitivity_g, seed, backend, relay=None, flag=None,
-             on_start=lambda: None):
+             on_start=lambda: None, pc_send=()):
     """(raw PC bytes, meta, truth) of a simulated run; on the model, a stop set on `flag`
     ends it early with what the IMU had sent by then.
 
@@ -295,7 +352,7 @@ def _sim_run(motion, seconds, rate_hz, sensitivity_g, seed, backend, relay=None,
     if relay is None:
         relay = RelayConfig(clk_freq=default_clock(backend))
     sc = Scenario(motion=motion, seconds=seconds, rate=rate_hz, sensitivity=sensitivity_g,
-                  seed=seed, relay=relay, stop=flag)
+                  seed=seed, relay=relay, stop=flag, pc_send=pc_send)
     try:
         on_start()
         summary, truth = run_backend(backend, sc)
@@ -303,6 +360,8 @@ def _sim_run(motion, seconds, rate_hz, sensitivity_g, seed, backend, relay=None,
         raise HostError(f"simulated board: {e}") from None
     extra = ({"stopped_early_s": round(summary["stopped_early_s"], 3)}
              if "stopped_early_s" in summary else {})
+    if pc_send:
+        extra["status_requests"] = len(pc_send)
     meta = make_meta(f"sim.board/{backend}", rate_hz=rate_hz, sensitivity_g=sensitivity_g,
                      config_bytes=summary["config_bytes"], motion=motion, seconds=seconds, seed=seed,
                      **extra)
@@ -325,6 +384,11 @@ def _record_sim(args):
         for w in relay.warnings():
             _warn(w)
     check_new_log(args.output, args.force)
+    pc_send = ()
+    if args.status_request_s is not None:
+        from protocol.status import STATUS_REQUEST
+        pc_send = tuple((t, STATUS_REQUEST) for t in sim_status_requests(seconds,
+                                                                         args.status_request_s))
 
     # in-process runs stop at a signal and keep what was sent; icarus runs in its own process
     keeps_on_stop = args.backend in ("model", "amaranth", "verilator")
@@ -338,11 +402,11 @@ def _record_sim(args):
         with _StopFlag() as flag:
             raw, meta, truth = _sim_run(args.sim, seconds, rate, args.sensitivity or 1.5,
                                         args.seed, args.backend, relay, flag=flag,
-                                        on_start=on_start)
+                                        on_start=on_start, pc_send=pc_send)
             return _write_sim(args, raw, meta, truth)
     try:                            # icarus returns its stream only at the end
         raw, meta, truth = _sim_run(args.sim, seconds, rate, args.sensitivity or 1.5, args.seed,
-                                    args.backend, relay, on_start=on_start)
+                                    args.backend, relay, on_start=on_start, pc_send=pc_send)
     except KeyboardInterrupt:
         raise HostError("interrupted: a board backend delivers its stream only when it ends; "
                         "nothing was written") from None
@@ -357,6 +421,10 @@ def _write_sim(args, raw, meta, truth):
     cal = _calibration_for(meta, cal_path=args.calibration)
     write_log(args.output, raw, meta, truth, force=args.force,
               csv=(decoded, cal, _csv_times(decoded, meta, None)))
+    if decoded.status:              # a --status relay: NAME.status.csv and the last one, as a port
+        from protocol.log import status_csv_path, status_summary, update_meta, write_status_csv
+        write_status_csv(status_csv_path(args.output), decoded)
+        update_meta(args.output, relay_status=status_summary(decoded))
     _Progress(args.quiet).update(len(raw), decoded.stats, force=True)
     early = f", stopped early at {meta['stopped_early_s']:g} s" if "stopped_early_s" in meta else ""
     print(f"wrote {args.output} ({len(raw)} bytes{early}), {csv_path(args.output)}", file=sys.stderr)
@@ -516,6 +584,10 @@ def build_parser(with_view=True):
     r.add_argument("--seed", type=SEED, default=0,
                    help=with_range("with --sim: sensor unit and noise seed", SEED))
     r.add_argument("--calibration", help="calibration file for the CSV's SI columns")
+    r.add_argument("--status-request-s", type=STATUS_REQUEST_S, metavar="S",
+                   help=with_range("ask a --status relay for its counters (the byte 0x05) at "
+                                   "the start, every S seconds and at the stop; 0: at the start "
+                                   "and the stop only", STATUS_REQUEST_S))
     r.add_argument("-q", "--quiet", action="store_true")
     RelayConfig.add_arguments(r, title="simulated relay (--sim with --backend amaranth, icarus "
                                        "or verilator; default clock as in python -m sim.board)")

@@ -22,7 +22,7 @@ from protocol import COUNTER_MODULO, FRAME_LEN, config_byte_for
 from gateware.config import BAUD_MIN, CLK_FREQ_RANGE, ConfigError, RelayConfig
 from protocol.attitude import ATT_LEN
 from protocol.status import STATUS_LEN
-from sim.uart_line import PS, LineReceiver, byte_transitions
+from sim.uart_line import PS, LineReceiver, byte_transitions, encode_at
 from sim.uart_line import to_ps as _ps
 from sim.accounting import imu_part
 
@@ -70,6 +70,9 @@ class Scenario:
     # an object whose `stop` turns true to end the run early, keeping what was sent (host record
     # --sim's Ctrl-C); honoured by the in-process backends (amaranth, verilator)
     stop: object = field(default=None, compare=False, repr=False)
+    # bytes the PC sends to the relay on pc_rx: ((t_s, byte), ...) at the relay's pc_baud, e.g.
+    # protocol.status.STATUS_REQUEST (host record --status-request-s)
+    pc_send: tuple = ()
 
     def __post_init__(self):
         if isinstance(self.relay, dict):  # from JSON (the cocotb backends' scenario file)
@@ -78,6 +81,9 @@ class Scenario:
             raise TypeError(f"Scenario.relay must be a RelayConfig, not {self.relay!r}")
         if not (self.imu_boot_s >= 0):
             raise ConfigError(f"--imu-boot-s must be >= 0, not {self.imu_boot_s}")
+        self.pc_send = tuple(sorted((float(t), int(b)) for t, b in self.pc_send))   # (JSON: lists)
+        if any(not (0 <= t <= self.seconds and 0 <= b <= 255) for t, b in self.pc_send):
+            raise ConfigError(f"Scenario.pc_send: bytes 0..255 at 0..{self.seconds:g} s")
         if self.relay.kalman and self.rate > self.relay.max_frame_rate:
             raise ConfigError(f"--rate {self.rate} is above --max-frame-rate "
                               f"{self.relay.max_frame_rate:g}, which the Kalman relay is built for")
@@ -196,6 +202,10 @@ async def drive(io, sc):
     io.set("btn", 0)
     io.set("imu_rx", 1)
     io.set("pc_rx", 1)
+    if sc.pc_send:                # ValueError if two characters would overlap on the line
+        baud = Fraction(sc.relay.pc_baud).limit_denominator(10**6)
+        io.schedule_many("pc_rx", [(_ps(t), lv) for t, lv in encode_at(
+            ((Fraction(t).limit_denominator(10**9), b) for t, b in sc.pc_send), baud)])
     presses = bounce_pattern(sc.press_s, sc.hold_s)
     for t, lv in presses:
         io.schedule("btn", _ps(t), lv)

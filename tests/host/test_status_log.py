@@ -70,3 +70,79 @@ def test_record_writes_status_csv_and_meta_and_analyze_shows_both(tmp_path, caps
     line = next(ln for ln in text.splitlines() if "good IMU frames" in ln).split()
     assert line[3:5] == ["300", str(300 - lost)]
     assert "FIFO lost bytes 65535+" in text
+
+
+def test_record_asks_for_status_at_start_periodically_and_at_stop(tmp_path):
+    """--status-request-s 0.4 on a port: a stand-in relay on the pty answers each request byte
+    (0x05) with a status frame between its IMU frames; the log holds every answer, in order,
+    and the metadata says how many were asked for."""
+    master, slave = os.openpty()
+    tty.setraw(slave)
+    out = tmp_path / "q.bin"
+    got, stop = bytearray(), threading.Event()
+
+    def relay():
+        i = answered = 0
+        while not stop.is_set():
+            time.sleep(0.005)
+            try:
+                import select
+                while select.select([master], [], [], 0)[0]:
+                    got.extend(os.read(master, 64))
+            except OSError:
+                return
+            os.write(master, encode_frame(i & 0x7FFF, [512] * 6))
+            i += 1
+            while answered < got.count(0x05):
+                os.write(master, encode_status(status(answered, i)))
+                answered += 1
+    th = threading.Thread(target=relay)
+    th.start()
+    try:
+        assert main(["record", "--port", os.ttyname(slave), "-o", str(out), "--seconds", "1.0",
+                     "-q", "--sensitivity", "1.5", "--rate", "200",
+                     "--status-request-s", "0.4"]) == 0
+        time.sleep(0.05)
+    finally:
+        stop.set()
+        th.join()
+        os.close(master)
+        os.close(slave)
+    # the configuration byte first, then the requests: start, 0.4 s, 0.8 s, stop
+    assert bytes(got) == bytes((config_byte_for(1.5, 200),)) + b"\x05" * 4
+    meta = json.loads((tmp_path / "q.bin.meta.json").read_text())
+    assert meta["status_request_s"] == 0.4 and meta["status_requests"] == 4
+    rows = list(csv.DictReader(open(tmp_path / "q.status.csv")))
+    assert [int(r["seq"]) for r in rows] == [0, 1, 2, 3]       # the answer to the last one too
+    assert meta["relay_status"]["frames"] == 4
+
+
+def test_status_request_times_of_a_simulated_recording():
+    from host.cli import sim_status_requests
+    assert sim_status_requests(1.0, 0.3) == [0.01, 0.3, 0.6, 0.9, 0.98]
+    assert sim_status_requests(1.0, 0) == [0.01, 0.98]
+    assert sim_status_requests(0.02, 5) == [0.01]
+
+
+def test_record_sim_sends_status_requests_to_the_simulated_relay(tmp_path):
+    """record --sim on the Verilated board (the relay of tests/sim/test_telemetry.py's clean
+    run, so the build is shared: status every 50 ms) with --status-request-s 0.11: requests at
+    0.01, 0.11, 0.22, 0.33, 0.44 and 0.48 s, none within 10 ms of a periodic frame, so each
+    adds exactly one status frame to the same run without them."""
+    from gateware.config import RelayConfig
+    from sim.backends import Scenario, run_backend
+    out = tmp_path / "b.bin"
+    relay = ["--clk-freq", "1843200", "--debounce-ms", "2", "--status", "--status-period-s", "0.05"]
+    assert main(["record", "--sim", "pitch-swing", "--seconds", "0.5", "--rate", "300",
+                 "--backend", "verilator", *relay, "--status-request-s", "0.11", "-q",
+                 "-o", str(out)]) == 0
+    meta = json.loads((tmp_path / "b.bin.meta.json").read_text())
+    rows = list(csv.DictReader(open(tmp_path / "b.status.csv")))
+    plain, _ = run_backend("verilator", Scenario(
+        motion="pitch-swing", seconds=0.5, rate=300, sensitivity=1.5,
+        relay=RelayConfig(clk_freq=1843200, debounce_ms=2, status=True, status_period_s=0.05)))
+    periodic = plain["telemetry"]["frames"]
+    assert meta["status_requests"] == 6 and periodic >= 9
+    assert [int(r["seq"]) for r in rows] == list(range(periodic + 6))
+    assert meta["relay_status"]["frames"] == periodic + 6
+    assert int(rows[-1]["framer_good"]) == int(rows[-1]["imu_frames_before"]) > 0

@@ -24,7 +24,8 @@ Rules (both classes implement exactly these):
   is a resync (`resyncs` += 1, the first frame after reset included).
 * Counter continuity is checked only for frames in lock: `missing` += (counter -
   previous - 1) mod COUNTER_MODULO. The first frame after reset or after a resync just
-  sets the reference. `gap` is set on every frame that is not in lock or whose counter
+  sets the reference. A valid frame whose counter was damaged adds COUNTER_MODULO in all
+  (its jump there and back); docs/protocol.md, `framer_missing`. `gap` is set on every frame that is not in lock or whose counter
   is not previous + 1 (mod 0x8000), i.e. whenever the sample does not continue the
   previous one.
 * All counters are 16 bits and saturate at 0xFFFF.

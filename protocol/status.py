@@ -39,7 +39,7 @@ STATUS_COUNTERS = (
     "imu_overruns",         # IMU bytes the receiver lost (its consumer was not ready)
     "framer_good",          # good IMU frames
     "framer_bad",           # frames that broke lock (bad window where a frame should end)
-    "framer_missing",       # frames missing by the counter field, in lock
+    "framer_missing",       # frames missing by the counter field, in lock (+32768 per bad counter)
     "framer_resyncs",       # locks found away from the expected boundary (first one included)
     "fifo_lost",            # IMU bytes lost because the PC FIFO was full
     "pc_errors",            # framing errors and breaks on the PC's line to the relay

@@ -2,6 +2,7 @@
 """Framer against clean and corrupted byte streams: exact counts, payloads, recovery."""
 import random
 
+import pytest
 from hypothesis import HealthCheck, given, settings, strategies as st
 
 from gateware.framer import COUNTER_MAX, FramerModel
@@ -184,6 +185,35 @@ def test_missing_saturates():
     _, counts = run_framer(data)
     assert counts["missing"] == COUNTER_MAX
     assert FramerModel().feed(data).missing == COUNTER_MAX
+
+
+@pytest.mark.parametrize("bit", [0, 7, 8, 14])
+def test_missing_counts_a_damaged_counter_as_one_wrap(bit):
+    """docs/protocol.md, framer_missing: a frame accepted in lock whose counter a bit flip
+    changed (the frame stays valid: the stock frame has no check) makes two counter jumps, to
+    the wrong value and back, whose gaps add up to exactly COUNTER_MODULO, whichever of bits
+    0..14 flipped; so two such frames saturate the 16-bit counter (the soak's "odd"
+    saturation). A real loss counts the frames lost. The host decoder counts the same."""
+    from protocol.decode import decode_bytes
+    counters = list(range(100, 110))
+    frames = frames_bytes(counters)
+    damaged = bytearray(frames[5])
+    damaged[1 + (bit < 8)] ^= 1 << (bit % 8)          # counter high byte is [1], low [2]
+    data = b"".join(frames[:5]) + bytes(damaged) + b"".join(frames[6:])
+    outs, counts = run_framer(data)
+    assert [g for _, _, g in outs] == [True] + [False] * 4 + [True, True] + [False] * 3
+    assert counts == dict(good_frames=10, bad_frames=0, missing=COUNTER_MODULO, resyncs=1,
+                          dropped=0)
+    assert FramerModel().feed(data).missing == COUNTER_MODULO
+    assert decode_bytes(data).stats.missing == COUNTER_MODULO
+    # a second one saturates the framer's counter; the host's keeps counting
+    twice = bytearray(data)
+    twice[16 * 8 + 2] ^= 1
+    assert run_framer(bytes(twice))[1]["missing"] == COUNTER_MAX
+    assert decode_bytes(bytes(twice)).stats.missing == 2 * COUNTER_MODULO
+    # frames really lost (3 of them), in lock: exactly those
+    lost = b"".join(frames[:4] + frames[7:])
+    assert run_framer(lost)[1]["missing"] == 3 == decode_bytes(lost).stats.missing
 
 
 def test_false_candidate_does_not_hide_real_frame():

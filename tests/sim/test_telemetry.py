@@ -30,6 +30,9 @@ def test_status_and_attitude_frames_agree_with_port_model_decoder_and_accounting
     st = s["relay_status"]
     assert st["att_sent"] == s["attitude_frames"]
     assert st["att_sent"] + st["att_dropped"] == st["framer_good"] == s["imu_frames_in"]
+    # one frame accepted with a damaged counter: 32768 "missing" (docs/protocol.md), and the
+    # PC decoder's the same plus the one frame lost while the framer was out of lock
+    assert st["framer_missing"] == 32768 and s["decoder"]["missing"] == 32769
     # the faults were seen, on both sides
     last = tm["last"]
     assert last["imu_framing_errors"] + last["imu_breaks"] >= 1

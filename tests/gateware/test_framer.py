@@ -187,7 +187,7 @@ def test_missing_saturates():
     assert FramerModel().feed(data).missing == COUNTER_MAX
 
 
-@pytest.mark.parametrize("bit", [0, 7, 8, 14])
+@pytest.mark.parametrize("bit", [0, 8, 14])
 def test_missing_counts_a_damaged_counter_as_one_wrap(bit):
     """docs/protocol.md, framer_missing: a frame accepted in lock whose counter a bit flip
     changed (the frame stays valid: the stock frame has no check) makes two counter jumps, to

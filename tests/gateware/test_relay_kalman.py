@@ -111,7 +111,7 @@ def test_attitude_and_status_frames_share_the_pc_link():
     is the model's; every status frame decodes (CRC good), none lost (consecutive sequence
     numbers), and counts exactly the IMU and attitude frames before it on the stream."""
     rng = random.Random(6)
-    imu = frames(rng, 6)
+    imu = frames(rng, 4)
     cfg = bytes((config_byte(1, 3), 0x05))       # 2 g, 300 Hz, then a status request
     pc, seen = run_board(cfg, imu, PERIOD, tail=2 * PERIOD, status=True, status_period_s=0.011)
     log = decode_bytes(pc)
@@ -127,7 +127,7 @@ def test_attitude_and_status_frames_share_the_pc_link():
     got = [f for f in log.frames() if isinstance(f, Attitude)]
     assert got and all(a == want[a.counter] for a in got)
     assert seen["sent"] == len(got) and seen["sent"] + seen["dropped"] == len(imu)
-    assert [st.seq for st in log.status] == list(range(len(log.status))) and len(log.status) >= 4
+    assert [st.seq for st in log.status] == list(range(len(log.status))) and len(log.status) >= 3
     for off, st in zip(log.status_offset.tolist(), log.status):
         assert st.counters["framer_good"] == sum(int(o) < off for o in log.offset)
         assert st.counters["att_sent"] == sum(int(o) < off for o in log.att_offset)

@@ -120,8 +120,8 @@ def attitude_summary(imu_bytes, pc_bytes, sc, truth):
     t_pitch, t_roll = np.asarray(truth["pitch"]), np.asarray(truth["roll"])
     n = len(idx)
 
-    def stats(err):
-        err = np.abs(err) * DEG
+    def stats(err):                    # angles wrap (binary angles): the error is within +-180
+        err = np.abs((err + math.pi) % (2 * math.pi) - math.pi) * DEG
         return (round(float(err.max()), 5) if n else None,
                 round(float(np.sqrt(np.mean(err ** 2))), 5) if n else None)
     fm_p, _ = stats(pitch - fp[idx])

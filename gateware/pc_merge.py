@@ -12,7 +12,10 @@ waits for a gap that may come only after its sample is stale.
 
 The same component carries the relay's status frames (`frame_len=STATUS_LEN`, `drop=False`):
 a status frame that finds no gap waits for the next one instead of being discarded, and the
-relay chains it after the attitude merge (its `imu` input is that merge's output).
+relay chains it after the attitude merge (its `imu` input is that merge's output). The status
+merge sees an attitude frame as IMU bytes in flight, so it relies on the attitude source
+offering a frame's bytes back to back (AttitudeSerializer keeps `o.valid` high through a
+frame): a source with a bubble inside a frame would let a status frame start in it.
 """
 from amaranth import Module, Signal
 from amaranth.lib import stream, wiring

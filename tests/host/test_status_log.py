@@ -125,14 +125,16 @@ def test_status_request_times_of_a_simulated_recording():
 
 
 def test_record_sim_sends_status_requests_to_the_simulated_relay(tmp_path):
-    """record --sim on the Verilated board (the relay of tests/sim/test_telemetry.py's clean
-    run, so the build is shared: status every 50 ms) with --status-request-s 0.11: requests at
+    """record --sim on the Verilated board (the --kalman --status relay of
+    tests/sim/test_telemetry.py, so the build is shared: status every 50 ms) with
+    --status-request-s 0.11: requests at
     0.01, 0.11, 0.22, 0.33, 0.44 and 0.48 s, none within 10 ms of a periodic frame, so each
     adds exactly one status frame to the same run without them."""
     from gateware.config import RelayConfig
     from sim.backends import Scenario, run_backend
     out = tmp_path / "b.bin"
-    relay = ["--clk-freq", "1843200", "--debounce-ms", "2", "--status", "--status-period-s", "0.05"]
+    relay = ["--clk-freq", "1843200", "--debounce-ms", "2", "--status", "--status-period-s", "0.05",
+             "--kalman"]
     assert main(["record", "--sim", "pitch-swing", "--seconds", "0.5", "--rate", "300",
                  "--backend", "verilator", *relay, "--status-request-s", "0.11", "-q",
                  "-o", str(out)]) == 0
@@ -140,7 +142,8 @@ def test_record_sim_sends_status_requests_to_the_simulated_relay(tmp_path):
     rows = list(csv.DictReader(open(tmp_path / "b.status.csv")))
     plain, _ = run_backend("verilator", Scenario(
         motion="pitch-swing", seconds=0.5, rate=300, sensitivity=1.5,
-        relay=RelayConfig(clk_freq=1843200, debounce_ms=2, status=True, status_period_s=0.05)))
+        relay=RelayConfig(clk_freq=1843200, debounce_ms=2, status=True, status_period_s=0.05,
+                          kalman=True)))
     periodic = plain["telemetry"]["frames"]
     assert meta["status_requests"] == 6 and periodic >= 9
     assert [int(r["seq"]) for r in rows] == list(range(periodic + 6))

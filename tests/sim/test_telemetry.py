@@ -1,8 +1,9 @@
 """The relay's status frames in simulated board runs (Verilator, relay clock 16 x baud, 0.4 s):
 every status frame equals the status port at its moment, counts exactly the IMU frames the PC
-decoder got before it, and the accounting's frames still add up around them. The run with
-faults is a --kalman --status relay: attitude and status frames share the PC link with the IMU
-frames (one Verilator build covers both; the clean run is the plain --status relay)."""
+decoder got before it, and the accounting's frames still add up around them. The relay is a
+--kalman --status one: attitude and status frames share the PC link with the IMU frames (one
+Verilator build for this file and tests/host/test_status_log.py; the plain --status relay is
+simulated in tests/gateware/test_status_tx.py)."""
 from gateware.config import RelayConfig
 from protocol.decode import decode_bytes
 from sim.backends import Scenario, run_backend
@@ -44,8 +45,9 @@ def test_status_and_attitude_frames_agree_with_port_model_decoder_and_accounting
     assert s["dropped"]["fifo"] == 0 and s["relay_status"]["fifo_lost"] == 0
 
 
-def test_clean_run_stream_is_the_imu_stream_plus_status_frames():
-    s, _ = run_backend("verilator", Scenario(relay=RELAY, **BASE))
+def test_clean_run_stream_is_the_imu_stream_plus_status_and_attitude_frames():
+    s, _ = run_backend("verilator", Scenario(relay=KALMAN_RELAY, **BASE))
+    assert s["stream_identical_without_attitude"] and s["fpga_vs_model_mismatches"] == 0
     assert s["stream_identical_without_status"] and s["frames_delivered"] == s["frames_sent"]
     assert s["telemetry"]["host_differ"] == s["telemetry"]["port_differ"] == 0
     assert s["decoder"]["skipped_bytes"] == 0 and s["decoder"]["bad_frames"] == 0

@@ -8,6 +8,7 @@ byte (an attitude frame started inside an IMU frame), IMU bytes swallowed while 
 frame drains; bytes with a framing error stored."""
 import pytest
 
+from gateware.formal.pc_merge import MergeStreamHarness
 from gateware.formal.pc_path import PCPathHarness
 from gateware.pc_merge import FrameBoundaryMerge
 from gateware.relay import IMURelay
@@ -32,6 +33,12 @@ JOBS = [
     job("pc_path.cover", lambda: PCPathHarness(invariants=False), "cover", DEPTH),
     # docs/formal.md, finding 1 (fixed): the old merge withdrew an offered attitude byte when an
     # IMU byte arrived first; the bmc above now asserts the stream rules on `o`
+    # the merge alone, any inputs within the stream rules: o keeps them, in every state
+    job("pc_merge.stream_rules", lambda: MergeStreamHarness(), "prove", 2),
+    job("pc_merge.stream_rules_nodrop", lambda: MergeStreamHarness(drop=False), "prove", 2),
+    job("pc_merge.cover", lambda: MergeStreamHarness(), "cover", 8),
+    job("pc_merge.mutant_withdraws", lambda: MergeStreamHarness(merge_cls=WITHDRAWS), "bmc", 8,
+        "FAIL"),
     job("pc_path.mutant_withdraws", lambda: PCPathHarness(merge_cls=WITHDRAWS, invariants=False), "bmc", DEPTH,
         "FAIL"),
     job("pc_path.mutant_no_gap", lambda: PCPathHarness(merge_cls=NO_GAP, invariants=False), "bmc", DEPTH,

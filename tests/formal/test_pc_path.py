@@ -5,7 +5,9 @@ frames), with the stream rules on the PC side. Mutants (the merge's without the 
 invariants on its registers, so that a contract assertion is what fails): an offered attitude
 byte withdrawn when an IMU byte arrives (the merge before the fix), the gap kept after an IMU
 byte (an attitude frame started inside an IMU frame), IMU bytes swallowed while a dropped
-frame drains; bytes with a framing error stored."""
+frame drains; bytes with a framing error stored. And the merge alone (MergeStreamHarness):
+its `o` keeps the stream rules in every reachable state (k-induction), with the same
+withdrawing mutant."""
 import pytest
 
 from gateware.formal.pc_merge import MergeStreamHarness

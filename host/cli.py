@@ -10,6 +10,7 @@ the metadata and exits 0. No command replaces a file it did not just make unless
 """
 import argparse
 import datetime as _dt
+import math
 import os
 import signal
 import sys
@@ -264,16 +265,21 @@ class _StatusRequests:
 def sim_status_requests(seconds, every, first=0.01, last_before=0.02):
     """Times of record --sim's status requests: at `first` s (the relay answers during the
     IMU's power-up too), every `every` s (0: none in between) and `last_before` s before the
-    end (so that the answer is in the stream)."""
-    end = max(first, seconds - last_before)
+    end (so that the answer is in the stream); closer together in a run too short for that.
+    At most one a millisecond (a character takes 87 us at 115 200 baud; the relay answers all
+    requests made while a status frame waits with that frame anyway)."""
+    first = min(first, seconds / 2)
+    end = max(first, seconds - min(last_before, seconds / 4))
+    gap = min(0.001, seconds / 8)
     times = [first]
     if every:
-        k = 1
-        while k * every < end - 1e-9:
-            if k * every > first:
-                times.append(round(k * every, 9))
-            k += 1
-    if end > times[-1] + 1e-9:
+        k = max(1, math.ceil(first / every))
+        while k * every < end - gap:
+            t = round(k * every, 9)
+            if t >= times[-1] + gap:
+                times.append(t)
+            k = max(k + 1, math.ceil((t + gap) / every))
+    if end >= times[-1] + gap:
         times.append(end)
     return times
 

@@ -121,7 +121,10 @@ def test_status_request_times_of_a_simulated_recording():
     from host.cli import sim_status_requests
     assert sim_status_requests(1.0, 0.3) == [0.01, 0.3, 0.6, 0.9, 0.98]
     assert sim_status_requests(1.0, 0) == [0.01, 0.98]
-    assert sim_status_requests(0.02, 5) == [0.01]
+    assert sim_status_requests(0.02, 5) == [0.01, 0.015]
+    assert sim_status_requests(0.004, 0) == [0.002, 0.003]
+    fast = sim_status_requests(10, 1e-6)            # inside the range: one a millisecond
+    assert 9900 < len(fast) <= 9971 and min(b - a for a, b in zip(fast, fast[1:])) >= 0.001 - 1e-9
 
 
 def test_record_sim_sends_status_requests_to_the_simulated_relay(tmp_path):

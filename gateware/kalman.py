@@ -36,8 +36,9 @@ Ctl = data.StructLayout({
 
 class SerialDivider(wiring.Component):
     """|trunc(num * 2**frac / den)| for den > 0 and its sign, one quotient bit per clock
-    (restoring, one subtractor); |num| >= den saturates to 2**frac - 1. `done` frac + 3 clocks
-    after `start`. The sign is not applied here: the datapath's accumulate adder does it
+    (restoring, one subtractor); |num| >= den saturates to 2**frac - 1, and so does den <= 0
+    (as in the model: a diverged covariance gives one; den is signed, so 2 rem - den >= 0 at
+    the first step). `done` frac + 3 clocks after `start`. The sign is not applied here: the datapath's accumulate adder does it
     (gateware.kalman_compiler: a DivOut operand flips its op's add/subtract)."""
 
     def __init__(self, frac, width):

@@ -188,15 +188,22 @@ def test_sample_cycles_match_the_compiled_schedule(degenerate):
 
 def test_divider_magnitude_and_sign_match_the_model():
     """SerialDivider alone: |quotient| and its sign (applied by the MAC) equal the model's
-    divide, saturation and both signs included, in frac + 2 clocks after the start edge."""
+    divide, saturation and both signs included, in frac + 2 clocks after the start edge.
+    Denominators <= 0 saturate too: a corrupted sample accepted by the framer (the stock
+    frame has no check) can drive the covariance negative (found in a --kalman --faults
+    board run)."""
     import random
     from gateware.kalman import SerialDivider
     from gateware.kalman_model import divide
-    dut = SerialDivider(34, 35)
-    rng = random.Random(1)
+    from gateware.kalman_program import DIV_FRAC, MUL_W
+    dut = SerialDivider(DIV_FRAC, MUL_W)
+    rng, lim = random.Random(1), 1 << (MUL_W - 1)
     cases = [(-5, 7), (5, 7), (-(1 << 33), 1 << 33), (0, 5), (7, 5), (-7, 5), (-(1 << 34), 3),
              ((1 << 34) - 1, 1 << 33), (-1, (1 << 34) - 1)]
-    cases += [(rng.randrange(-(1 << 34), 1 << 34), rng.randrange(1, 1 << 34)) for _ in range(30)]
+    cases += [(rng.randrange(-lim, lim), rng.randrange(1, lim)) for _ in range(30)]
+    cases += [(-1331164328, -1331164328), (17179869183, -4065336880), (5, 0), (-5, 0), (0, -1),
+              (0, 0), (-lim, -1), (lim - 1, -lim), (-368418918, 1001990369)]
+    cases += [(rng.randrange(-lim, lim), rng.randrange(-lim, lim)) for _ in range(20)]
     out = []
 
     async def tb(ctx):
@@ -217,5 +224,5 @@ def test_divider_magnitude_and_sign_match_the_model():
     sim.add_clock(1e-6)
     sim.add_testbench(tb)
     sim.run()
-    assert [q for q, _ in out] == [divide(n, d, 34) for n, d in cases]
-    assert {k for _, k in out} == {36}
+    assert [q for q, _ in out] == [divide(n, d, DIV_FRAC) for n, d in cases]
+    assert {k for _, k in out} == {DIV_FRAC + 2}

@@ -34,6 +34,7 @@ from protocol.status import STATUS_END, STATUS_LEN, STATUS_N, STATUS_START, STAT
 from sim.uart_line import PS
 WIRE = ("imu_framing_errors", "imu_breaks", "imu_overruns")
 FRAMER = ("framer_bad", "framer_resyncs", "framer_missing")
+NEAR_WINDOW = 64   # sent frames searched for a damaged copy of a received one
 WHERE = ("imu_wire", "fifo", "framer", "pc_link", "counter_gap")
 
 __all__ = ["account", "frame_positions", "imu_part", "telemetry", "WHERE"]
@@ -91,6 +92,16 @@ def imu_part(pc_bytes):
         keep += pc_bytes[p:off]
         p = off + n
     return bytes(keep + pc_bytes[p:])
+
+
+def _exact(indices, j, sent, t_r):
+    """The first sent frame at index >= j among `indices` (equal bytes) that had started on
+    the wire by t_r, or None."""
+    import bisect
+    p = bisect.bisect_left(indices, j)
+    if p < len(indices) and sent[indices[p]][0] <= t_r:
+        return indices[p]
+    return None
 
 
 def _sent_frames(imu_bytes, starts_ps, bit_ps):
@@ -153,23 +164,27 @@ def account(imu_bytes, starts_ps, bit_ps, pc, status_log, intervals=(), other=No
     recv = [(pc.t_start[p], buf[p:p + FRAME_LEN]) for p in frame_positions(buf, other)]
     deltas, wrapped = _deltas(status_log)
 
-    # match received frames to sent ones, in order (the relay never reorders bytes)
+    # match received frames to sent ones, in order (the relay never reorders bytes). An
+    # exact copy is looked up by its bytes, however many frames were lost before it (an
+    # unplugged IMU loses hundreds); a damaged one is searched among the next few only.
     fate = [None] * len(sent)
     phantom = duplicated = corrupted = 0
+    where_sent = {}
+    for i, (_, _, sdata) in enumerate(sent):
+        where_sent.setdefault(sdata, []).append(i)
     j = 0
     seen = set()
     for t_r, data in recv:
-        k, best = None, None
-        for i in range(j, min(len(sent), j + 64)):
-            s0, s1, sdata = sent[i]
-            if s0 > t_r:
-                break
-            if sdata == data:
-                k, best = i, FRAME_LEN
-                break
-            same = sum(a == b for a, b in zip(sdata, data))
-            if same >= FRAME_LEN - 4 and (best is None or same > best):
-                k, best = i, same
+        k, best = _exact(where_sent.get(data, ()), j, sent, t_r), FRAME_LEN
+        if k is None:
+            best = None
+            for i in range(j, min(len(sent), j + NEAR_WINDOW)):
+                s0, s1, sdata = sent[i]
+                if s0 > t_r:
+                    break
+                same = sum(a == b for a, b in zip(sdata, data))
+                if same >= FRAME_LEN - 4 and (best is None or same > best):
+                    k, best = i, same
         if k is None:
             if data in seen:
                 duplicated += 1

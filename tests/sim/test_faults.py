@@ -107,6 +107,17 @@ def test_unplug(level):
     assert s["resync"]["max_frames"] <= 1
 
 
+def test_unplug_longer_than_the_match_window():
+    """An IMU unplugged for 0.5 s (150 frames, more than accounting's NEAR_WINDOW) is found
+    again: every frame after the gap delivered, none phantom (the hour-long soak's first run
+    matched nothing after its 0.5 s unplug)."""
+    from sim.accounting import NEAR_WINDOW
+    s = run("unplug:at=0.2013,for=0.5,level=high", seconds=0.9)
+    lost = s["frames_sent"] - s["frames_delivered"]
+    assert NEAR_WINDOW < 150 <= lost <= 152 and s["phantom"] == 0    # 150 silent, <= 2 cut
+    assert s["dropped"]["counter_gap"] >= 148 and s["frames_delivered"] >= 110
+
+
 def test_drift():
     s = run("drift:from=-0.02,to=0.02")
     assert s["frames_sent"] >= 80 and s["frames_delivered"] == s["frames_sent"]

@@ -228,16 +228,31 @@ def account(imu_bytes, starts_ps, bit_ps, pc, status_log, intervals=(), other=No
         "frames_sent": len(sent), "frames_delivered": delivered,
         "frames_corrupted": corrupted, "dropped": dropped, "unaccounted": unaccounted,
         "phantom": phantom, "duplicated": duplicated, "status_wrapped": wrapped,
-        "resync": _resync(sent, fate, deltas, intervals, bit_ps),
+        "resync": _resync(sent, fate, deltas, intervals, bit_ps,
+                          _saturated_at(status_log, "framer_good")),
     }, fate
 
 
 
 
-def _resync(sent, fate, deltas, intervals, bit_ps):
-    """Per fault interval: clean frames after it until the framer counted one good."""
+def _saturated_at(status_log, name):
+    """The first time counter `name` of the status port held 0xFFFF, or None."""
+    from gateware.layouts import STATUS_BITS, STATUS_COUNTERS
+    shift, full = STATUS_BITS * STATUS_COUNTERS.index(name), (1 << STATUS_BITS) - 1
+    return next((t for t, v in status_log if (v >> shift) & full == full), None)
+
+
+def _resync(sent, fate, deltas, intervals, bit_ps, blind_from=None):
+    """Per fault interval: clean frames after it until the framer counted one good. From
+    `blind_from` on (framer_good saturated) the framer's good frames are invisible, so the
+    faults after it are counted as `unmeasured`, not as resync failures."""
+    if blind_from is not None:
+        unmeasured = sum(b >= blind_from for _, _, b in intervals)
+        intervals = [iv for iv in intervals if iv[2] < blind_from]
+    else:
+        unmeasured = 0
     if not intervals:
-        return {"faults": 0, "max_frames": 0, "over_one": 0}
+        return {"faults": 0, "max_frames": 0, "over_one": 0, "unmeasured": unmeasured}
     spans = sorted((a, b) for _, a, b in intervals)
     starts = [s0 for s0, _, _ in sent]
     import bisect
@@ -261,7 +276,7 @@ def _resync(sent, fate, deltas, intervals, bit_ps):
         n += 1
         worst = max(worst, lost)
         over += lost > 1
-    return {"faults": n, "max_frames": worst, "over_one": over}
+    return {"faults": n, "max_frames": worst, "over_one": over, "unmeasured": unmeasured}
 
 
 def telemetry(pc, status_log, pc_bit_ps):

@@ -170,7 +170,9 @@ def report_lines(s, imu="model"):
     if s["resync"]["faults"]:
         r = s["resync"]
         yield (f"  framer back in sync after {r['faults']} faults: worst {r['max_frames']} "
-               f"clean frames lost after one ({r['over_one']} faults needed more than 1)")
+               f"clean frames lost after one ({r['over_one']} faults needed more than 1)"
+               + (f"; {r['unmeasured']} after framer_good saturated not measured"
+                  if r.get("unmeasured") else ""))
     if s.get("telemetry"):
         tm, last = s["telemetry"], s["telemetry"]["last"] or {}
         yield (f"  telemetry: {tm['frames']} status frames on the PC stream; equal to the status "

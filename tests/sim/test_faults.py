@@ -90,7 +90,7 @@ def test_glitch():
 def test_burst():
     s = run("burst:at=0.1,len=0.005")
     assert s["dropped"]["imu_wire"] >= 1 and s["relay_status"]["imu_framing_errors"] >= 1
-    assert s["resync"] == {"faults": 1, "max_frames": 0, "over_one": 0}
+    assert s["resync"] == {"faults": 1, "max_frames": 0, "over_one": 0, "unmeasured": 0}
 
 
 @pytest.mark.parametrize("level", ["low", "high"])
@@ -116,6 +116,20 @@ def test_unplug_longer_than_the_match_window():
     lost = s["frames_sent"] - s["frames_delivered"]
     assert NEAR_WINDOW < 150 <= lost <= 152 and s["phantom"] == 0    # 150 silent, <= 2 cut
     assert s["dropped"]["counter_gap"] >= 148 and s["frames_delivered"] >= 110
+
+
+def test_resync_not_judged_once_framer_good_saturated():
+    """After framer_good holds 0xFFFF the framer's good frames are invisible: faults after
+    that are `unmeasured`, not resync failures; those before are judged as usual."""
+    from gateware.layouts import STATUS_BITS, STATUS_COUNTERS
+    from sim.accounting import _resync, _saturated_at
+    shift = STATUS_BITS * STATUS_COUNTERS.index("framer_good")
+    log = [(100 * k, k << shift) for k in range(1, 5)] + [(1000, 0xFFFF << shift)]
+    assert _saturated_at(log, "framer_good") == 1000 and _saturated_at(log, "fifo_lost") is None
+    sent = [(100 * k - 50, 100 * k - 10, b"") for k in range(1, 12)]
+    r = _resync(sent, None, [(t, 1 << STATUS_COUNTERS.index("framer_good")) for t, _ in log[:4]],
+                [("glitch", 10, 45), ("glitch", 1010, 1020)], 1, blind_from=1000)
+    assert r == {"faults": 1, "max_frames": 0, "over_one": 0, "unmeasured": 1}
 
 
 def test_drift():

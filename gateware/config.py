@@ -29,7 +29,8 @@ their own arguments too; the bounds are what the hardware and tools can hold):
   --status-period-s S  0 (on request only) or 0.01 .. 3600 s (default 1); a status frame may
                        take at most half the PC line (an error otherwise)
 
-No Amaranth import here: command lines (host) parse and check relay options cheaply.
+No Amaranth import here: command lines (host) parse and check relay options cheaply (only a
+--kalman check compiles the datapath's program, once, for its clocks per sample).
 
 A configuration that is legal but cannot relay the IMU stream without loss (the PC line slower
 than the stream at --max-frame-rate, or an IMU burst longer than the FIFO) is built, and
@@ -37,6 +38,7 @@ than the stream at --max-frame-rate, or an IMU burst longer than the FIFO) is bu
 """
 import argparse
 import dataclasses
+import functools
 import hashlib
 import json
 import math
@@ -48,8 +50,8 @@ from protocol.status import STATUS_LEN
 from .checks import (MIN_OVERSAMPLING, ParameterError, check_integer, check_number, check_rate,
                      debounce_cycles)
 
-__all__ = ["RelayConfig", "ConfigError", "FLAGS", "KALMAN_CYCLES_PER_SAMPLE",
-           "KALMAN_PROGRAM_CYCLES", "IMU_BAUD_MARGIN"]
+__all__ = ["RelayConfig", "ConfigError", "FLAGS", "kalman_cycles_per_sample",
+           "IMU_BAUD_MARGIN"]
 
 CLK_FREQ_RANGE = (1e3, 1e9)
 BAUD_MIN = 300
@@ -57,11 +59,19 @@ DEBOUNCE_MS_MAX = 1000
 FIFO_DEPTH_RANGE = (1, 8192)
 FRAME_RATE_RANGE = (1, 100_000)
 STATUS_PERIOD_RANGE = (0.01, 3600)   # s; an hour is beyond any useful health report
-KALMAN_CYCLES_PER_SAMPLE = 231   # result plus the covariance update for the next sample
-# the same bound per datapath program (clocks from a sample's acceptance until the datapath
-# is idle again, its result taken at once; tests/gateware/test_kalman_gkf.py measures gkf's)
-KALMAN_PROGRAM_CYCLES = {"seed": KALMAN_CYCLES_PER_SAMPLE, "gkf": 1250, "gkf-atomic": 1250}
 IMU_BAUD_MARGIN = 0.98           # a real IMU may run slow: the Atomic IMU is 1.4 % slow
+
+
+
+@functools.lru_cache(maxsize=None)
+def kalman_cycles_per_sample(program="seed"):
+    """The datapath's worst case of clocks per sample (result plus the covariance update for
+    the next sample) running `program` (a name of protocol.attitude.PROGRAMS), from its
+    compiled schedule (gateware.kalman_compiler)."""
+    from . import kalman_program
+    from .kalman_compiler import compile_program
+    return compile_program(kalman_program.program_named(program)).worst_sample_cycles()
+
 
 FLAGS = {"clk_freq": "--clk-freq", "imu_baud": "--imu-baud", "pc_baud": "--pc-baud",
          "debounce_ms": "--debounce-ms", "fifo_depth": "--fifo-depth",
@@ -153,7 +163,7 @@ class RelayConfig:
     @property
     def kalman_cycles(self):
         """Clocks the datapath needs per sample with this build's program (0 without)."""
-        return KALMAN_PROGRAM_CYCLES[self.kalman_program] if self.kalman else 0
+        return kalman_cycles_per_sample(self.kalman_program) if self.kalman else 0
 
     def warnings(self):
         """One line per reason this legal configuration cannot relay the IMU stream without

@@ -196,7 +196,9 @@ def gkf_program(params=None, name="gkf", tilt0=GKF_TILT0, bias0=GKF_BIAS0,
              *(mac(f"k{n}", Const(kc), n, zero, 32) for n in ("lw", "lx", "ly")),
              CordicWait(), mac("ln", CordicOut(0, "mag"), one)]
     for n, d in (("klw", "qw"), ("klx", "qx"), ("kly", "qy")):
-        level += [DivStart(R(n), R("ln")), DivWait(), mac(d, DivOut(), one, zero, 34 - QF)]
+        # a quotient is read at shift 0 (the datapath applies its sign in the adder)
+        level += [DivStart(R(n), R("ln")), DivWait(), mac(f"{d}q", DivOut(), one),
+                  mac(d, f"{d}q", one, zero, 34 - QF)]
     level += [mac("qz", zero, zero), mac("started", one, one)]
     start = [mac(DEGEN, "thr", one, "ma", 0, sub=True),     # |a| >= acc_min ...
              UnlessDegen((mac(DEGEN, "started", Const(-1)),  # ... and not started yet
@@ -283,8 +285,9 @@ def gkf_program(params=None, name="gkf", tilt0=GKF_TILT0, bias0=GKF_BIAS0,
              CordicWait(), mac("myn", CordicOut(0, "mag"), one),
              CordicStart(R("myn"), R("kyc1"), R("myn"), R("kyc1")),             # K^2 |y|
              CordicWait(), mac("yn", CordicOut(0, "mag"), one),
-             DivStart(R("ky"), R("yn")), DivWait(), mac("nu", DivOut(), one, zero, 34 - TF),
-             DivStart(R("kx"), R("yn")), DivWait(), mac("mx", DivOut(), one, zero, 34 - TF)]
+             DivStart(R("ky"), R("yn")), DivWait(), mac("nuq", DivOut(), one),
+             DivStart(R("kx"), R("yn")), mac("nu", "nuq", one, zero, 34 - TF), DivWait(),
+             mac("mxq", DivOut(), one), mac("mx", "mxq", one, zero, 34 - TF)]
 
     def scalar_update(j, first):
         """x += K (innov - x_j), P -= K P_j. (first: x = 0 before; else innov = -mx - x_1.)"""

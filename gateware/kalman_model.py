@@ -45,22 +45,22 @@ def wrap(v, width):
 
 
 def cordic_vector(x, y, iterations=CORDIC_ITERATIONS, guard=CORDIC_GUARD, table=ATAN_TABLE):
-    """Vectoring CORDIC on x >= 0: (CORDIC_GAIN * |(x, y)| rounded, atan2(y, x) in BAM)."""
+    """Vectoring CORDIC on x >= 0: (CORDIC_GAIN * |(x, y)| rounded, atan2(y, x) in BAM).
+    y holds the residual times 2**i, so only x is shifted (by 2i) and y never truncates."""
     x <<= guard
     y <<= guard
     z = 0
     for i in range(iterations):
         if y >= 0:
-            x, y, z = x + (y >> i), y - (x >> i), z + table[i]
+            x, y, z = x + (y >> 2 * i), 2 * (y - x), z + table[i]
         else:
-            x, y, z = x - (y >> i), y + (x >> i), z - table[i]
+            x, y, z = x - (y >> 2 * i), 2 * (y + x), z - table[i]
     return rnd(x, guard), z
 
 
 def divide(n, d, frac):
-    """trunc(n * 2**frac / d) for d > 0; |n| >= d saturates to +-(2**frac - 1). The serial
-    divider takes d as an unsigned MUL_W-bit word: d <= 0 reads as d + 2**MUL_W."""
-    d &= (1 << kp.MUL_W) - 1
+    """trunc(n * 2**frac / d) for d > 0; |n| >= d saturates to +-(2**frac - 1), so d <= 0
+    saturates too (gateware.kalman.SerialDivider does the same)."""
     m = abs(n)
     q = (1 << frac) - 1 if m >= d else (m << frac) // d
     return -q if n < 0 else q

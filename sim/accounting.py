@@ -34,9 +34,10 @@ from protocol.status import STATUS_END, STATUS_LEN, STATUS_N, STATUS_START, STAT
 from sim.uart_line import PS
 WIRE = ("imu_framing_errors", "imu_breaks", "imu_overruns")
 FRAMER = ("framer_bad", "framer_resyncs", "framer_missing")
+NEAR_WINDOW = 64   # sent frames searched for a damaged copy of a received one
 WHERE = ("imu_wire", "fifo", "framer", "pc_link", "counter_gap")
 
-__all__ = ["account", "frame_positions", "telemetry", "WHERE"]
+__all__ = ["account", "frame_positions", "imu_part", "telemetry", "WHERE"]
 
 
 def _valid_imu(buf, p):
@@ -77,6 +78,30 @@ def frame_positions(buf, other=None):
                 continue
         p += 1
     return out
+
+
+def imu_part(pc_bytes):
+    """The PC stream with the relay's own frames (attitude, status) that the host decoder
+    finds taken out: the IMU bytes the relay forwarded (on a clean line, what the IMU sent)."""
+    from protocol.decode import decode_bytes
+    log = decode_bytes(bytes(pc_bytes))
+    cuts = sorted([(int(o), ATT_LEN) for o in log.att_offset]
+                  + [(int(o), STATUS_LEN) for o in log.status_offset])
+    keep, p = bytearray(), 0
+    for off, n in cuts:
+        keep += pc_bytes[p:off]
+        p = off + n
+    return bytes(keep + pc_bytes[p:])
+
+
+def _exact(indices, j, sent, t_r):
+    """The first sent frame at index >= j among `indices` (equal bytes) that had started on
+    the wire by t_r, or None."""
+    import bisect
+    p = bisect.bisect_left(indices, j)
+    if p < len(indices) and sent[indices[p]][0] <= t_r:
+        return indices[p]
+    return None
 
 
 def _sent_frames(imu_bytes, starts_ps, bit_ps):
@@ -139,23 +164,27 @@ def account(imu_bytes, starts_ps, bit_ps, pc, status_log, intervals=(), other=No
     recv = [(pc.t_start[p], buf[p:p + FRAME_LEN]) for p in frame_positions(buf, other)]
     deltas, wrapped = _deltas(status_log)
 
-    # match received frames to sent ones, in order (the relay never reorders bytes)
+    # match received frames to sent ones, in order (the relay never reorders bytes). An
+    # exact copy is looked up by its bytes, however many frames were lost before it (an
+    # unplugged IMU loses hundreds); a damaged one is searched among the next few only.
     fate = [None] * len(sent)
     phantom = duplicated = corrupted = 0
+    where_sent = {}
+    for i, (_, _, sdata) in enumerate(sent):
+        where_sent.setdefault(sdata, []).append(i)
     j = 0
     seen = set()
     for t_r, data in recv:
-        k, best = None, None
-        for i in range(j, min(len(sent), j + 64)):
-            s0, s1, sdata = sent[i]
-            if s0 > t_r:
-                break
-            if sdata == data:
-                k, best = i, FRAME_LEN
-                break
-            same = sum(a == b for a, b in zip(sdata, data))
-            if same >= FRAME_LEN - 4 and (best is None or same > best):
-                k, best = i, same
+        k, best = _exact(where_sent.get(data, ()), j, sent, t_r), FRAME_LEN
+        if k is None:
+            best = None
+            for i in range(j, min(len(sent), j + NEAR_WINDOW)):
+                s0, s1, sdata = sent[i]
+                if s0 > t_r:
+                    break
+                same = sum(a == b for a, b in zip(sdata, data))
+                if same >= FRAME_LEN - 4 and (best is None or same > best):
+                    k, best = i, same
         if k is None:
             if data in seen:
                 duplicated += 1
@@ -199,16 +228,31 @@ def account(imu_bytes, starts_ps, bit_ps, pc, status_log, intervals=(), other=No
         "frames_sent": len(sent), "frames_delivered": delivered,
         "frames_corrupted": corrupted, "dropped": dropped, "unaccounted": unaccounted,
         "phantom": phantom, "duplicated": duplicated, "status_wrapped": wrapped,
-        "resync": _resync(sent, fate, deltas, intervals, bit_ps),
+        "resync": _resync(sent, fate, deltas, intervals, bit_ps,
+                          _saturated_at(status_log, "framer_good")),
     }, fate
 
 
 
 
-def _resync(sent, fate, deltas, intervals, bit_ps):
-    """Per fault interval: clean frames after it until the framer counted one good."""
+def _saturated_at(status_log, name):
+    """The first time counter `name` of the status port held 0xFFFF, or None."""
+    from gateware.layouts import STATUS_BITS, STATUS_COUNTERS
+    shift, full = STATUS_BITS * STATUS_COUNTERS.index(name), (1 << STATUS_BITS) - 1
+    return next((t for t, v in status_log if (v >> shift) & full == full), None)
+
+
+def _resync(sent, fate, deltas, intervals, bit_ps, blind_from=None):
+    """Per fault interval: clean frames after it until the framer counted one good. From
+    `blind_from` on (framer_good saturated) the framer's good frames are invisible, so the
+    faults after it are counted as `unmeasured`, not as resync failures."""
+    if blind_from is not None:
+        unmeasured = sum(b >= blind_from for _, _, b in intervals)
+        intervals = [iv for iv in intervals if iv[2] < blind_from]
+    else:
+        unmeasured = 0
     if not intervals:
-        return {"faults": 0, "max_frames": 0, "over_one": 0}
+        return {"faults": 0, "max_frames": 0, "over_one": 0, "unmeasured": unmeasured}
     spans = sorted((a, b) for _, a, b in intervals)
     starts = [s0 for s0, _, _ in sent]
     import bisect
@@ -232,7 +276,7 @@ def _resync(sent, fate, deltas, intervals, bit_ps):
         n += 1
         worst = max(worst, lost)
         over += lost > 1
-    return {"faults": n, "max_frames": worst, "over_one": over}
+    return {"faults": n, "max_frames": worst, "over_one": over, "unmeasured": unmeasured}
 
 
 def telemetry(pc, status_log, pc_bit_ps):

@@ -139,7 +139,8 @@ def report_lines(s, imu="model"):
            f"{s['sensitivity_g']:g} g; relay clock {s['clk_freq'] / 1e6:g} MHz, IMU line "
            f"{s['imu_baud_actual']:.0f} baud")
     yield f"  config bytes on imu_tx: {' '.join(f'0x{b:02x}' for b in s['config_bytes']) or 'none'}"
-    same = ("+ attitude frames" if s.get("kalman")
+    same = ("+ attitude frames" + (" + status frames" if "stream_identical_without_status" in s
+                                    else "") if s.get("kalman")
             else ("+ status frames, IMU bytes " + ("identical" if s["stream_identical_without_status"]
                                                     else "DIFFERENT"))
             if "stream_identical_without_status" in s
@@ -153,7 +154,7 @@ def report_lines(s, imu="model"):
         m, fl = s["pc_merge"], s["fpga_vs_float_max_deg"]
         rms, mx = s["fpga_vs_truth_rms_deg"], s["fpga_vs_truth_max_deg"]
         yield (f"  attitude frames {s['attitude_frames']} (merge: sent {m['att_sent']}, dropped "
-               f"{m['att_dropped']}); IMU stream without them "
+               f"{m['att_dropped']}); IMU stream without the relay's frames "
                f"{'identical' if s['stream_identical_without_attitude'] else 'DIFFERENT'}")
         yield (f"  program {s['program']} (frames say: {'+'.join(s['attitude_programs'])}); FPGA "
                f"vs bit-exact model: {s['fpga_vs_model_mismatches']} mismatches; vs float "
@@ -171,7 +172,9 @@ def report_lines(s, imu="model"):
     if s["resync"]["faults"]:
         r = s["resync"]
         yield (f"  framer back in sync after {r['faults']} faults: worst {r['max_frames']} "
-               f"clean frames lost after one ({r['over_one']} faults needed more than 1)")
+               f"clean frames lost after one ({r['over_one']} faults needed more than 1)"
+               + (f"; {r['unmeasured']} after framer_good saturated not measured"
+                  if r.get("unmeasured") else ""))
     if s.get("telemetry"):
         tm, last = s["telemetry"], s["telemetry"]["last"] or {}
         yield (f"  telemetry: {tm['frames']} status frames on the PC stream; equal to the status "

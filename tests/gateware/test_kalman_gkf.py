@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from amaranth.sim import Simulator
 
-from gateware.config import KALMAN_PROGRAM_CYCLES
+from gateware.config import kalman_cycles_per_sample
 from gateware.kalman import KalmanDatapath
 from gateware.kalman_compiler import compile_program
 from gateware.kalman_gkf import (GKF, GKF_ATOMIC, GKF_ATOMIC_PARAMS, GKF_MEMS_PARAMS,
@@ -129,7 +129,7 @@ def test_gateware_bit_exact_random_gaps_calibration():
     assert hw.tolist() == sw.tolist()
     assert all(program_of(s) == "gkf" for s in sw[:, 5]) and any(s & STATUS_GAP for s in sw[:, 5])
     # the relay's fit check uses this bound for the gkf program
-    assert max(b for _, b in lat) <= KALMAN_PROGRAM_CYCLES["gkf"]
+    assert max(b for _, b in lat) <= kalman_cycles_per_sample("gkf")
     print("gkf latency", min(c for c, _ in lat), max(c for c, _ in lat), "busy", max(b for _, b in lat))
 
 
@@ -168,9 +168,11 @@ def test_window_overflow_and_nonpositive_divisor_match_the_gateware():
               kp.Mac(kp.Out(1), R("v"), one, zero, 19, 16),
               kp.Mac(R("n"), kp.Step(), kp.Const(-3), zero, 0, 35),
               kp.DivStart(kp.Const(5), R("n")), kp.DivWait(),
-              kp.Mac(kp.Out(2), kp.DivOut(), one, zero, 20, 16),
+              kp.Mac(R("q2"), kp.DivOut(), one, zero, 0, 35),
+              kp.Mac(kp.Out(2), R("q2"), one, zero, 20, 16),
               kp.DivStart(kp.Const(-7), R("z")), kp.DivWait(),
-              kp.Mac(kp.Out(3), kp.DivOut(), one, zero, 20, 16), kp.Output())
+              kp.Mac(R("q3"), kp.DivOut(), one, zero, 0, 35),
+              kp.Mac(kp.Out(3), R("q3"), one, zero, 20, 16), kp.Output())
     prog = kp.Program("seed", (kp.Mac(R("z"), zero, zero, zero, 0, 35),), sample)
     raw = np.full((3, 6), 512)
     m = KalmanModel(3, 0, program=prog)

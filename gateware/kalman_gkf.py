@@ -195,14 +195,18 @@ def gkf_program(params=None, name="gkf", tilt0=GKF_TILT0, bias0=GKF_BIAS0,
              CordicStart(Abs(R("lw")), R("lk"), Abs(R("lw")), R("lk")),  # K |q'|
              *(mac(f"k{n}", Const(kc), n, zero, 32) for n in ("lw", "lx", "ly")),
              CordicWait(), mac("ln", CordicOut(0, "mag"), one)]
+    # a quotient is read at shift 0 (the datapath applies its sign in the adder); each is
+    # rescaled while the next division runs
+    pend = []
     for n, d in (("klw", "qw"), ("klx", "qx"), ("kly", "qy")):
-        # a quotient is read at shift 0 (the datapath applies its sign in the adder)
-        level += [DivStart(R(n), R("ln")), DivWait(), mac(f"{d}q", DivOut(), one),
-                  mac(d, f"{d}q", one, zero, 34 - QF)]
+        level += [DivStart(R(n), R("ln")), *pend, DivWait(), mac(f"{d}q", DivOut(), one)]
+        pend = [mac(d, f"{d}q", one, zero, 34 - QF)]
+    level += pend
     level += [mac("qz", zero, zero), mac("started", one, one)]
-    start = [mac(DEGEN, "thr", one, "ma", 0, sub=True),     # |a| >= acc_min ...
-             UnlessDegen((mac(DEGEN, "started", Const(-1)),  # ... and not started yet
-                          UnlessDegen(tuple(level))))]
+    # one branch: skipped unless |a| >= acc_min (|a| - acc_min < 2^27 LSB) and not started
+    start = [mac("dm", "thr", one, "ma", 0, sub=True),
+             mac(DEGEN, "started", Const(-(1 << 30)), "dm"),
+             UnlessDegen(tuple(level))]
 
     # --- predict -----------------------------------------------------------------------------
     half = [mac(f"h{k}", "dts", f"nwb{k}", zero, DtShift(WF + 23 + 1 - TF), sub=True)
@@ -287,7 +291,7 @@ def gkf_program(params=None, name="gkf", tilt0=GKF_TILT0, bias0=GKF_BIAS0,
              CordicWait(), mac("yn", CordicOut(0, "mag"), one),
              DivStart(R("ky"), R("yn")), DivWait(), mac("nuq", DivOut(), one),
              DivStart(R("kx"), R("yn")), mac("nu", "nuq", one, zero, 34 - TF), DivWait(),
-             mac("mxq", DivOut(), one), mac("mx", "mxq", one, zero, 34 - TF)]
+             mac("mxq", DivOut(), one)]         # mx = mxq / 4: in the second update
 
     def scalar_update(j, first):
         """x += K (innov - x_j), P -= K P_j. (first: x = 0 before; else innov = -mx - x_1.)"""
@@ -299,7 +303,7 @@ def gkf_program(params=None, name="gkf", tilt0=GKF_TILT0, bias0=GKF_BIAS0,
         if first:
             ops += [mac(f"x{i}", f"k{i}", "nu", zero, KF + TF - xf[i]) for i in range(N_STATES)]
         else:                                   # nnu = mx + x_1 = -(innovation)
-            ops += [mac("nnu", "mx", one, "x1")]
+            ops += [mac("nnu", "mxq", one, "x1", 34 - TF)]
             ops += [mac(f"x{i}", f"k{i}", "nnu", f"x{i}", KF + TF - xf[i], sub=True)
                     for i in range(N_STATES)]
         pairs = [(i, k) for i in range(N_STATES) for k in range(i, N_STATES)]
@@ -339,10 +343,10 @@ def gkf_program(params=None, name="gkf", tilt0=GKF_TILT0, bias0=GKF_BIAS0,
            # biases: 2^-30 rad/s -> 2^-16 turn/s (pitch: y, roll: x)
            mac(Out(2), "b1", Const(round(2 ** 24 / (2 * math.pi))), zero, 38, 16),
            mac(Out(3), "b0", Const(round(2 ** 24 / (2 * math.pi))), zero, 38, 16),
+           mac(DEGEN, "thr", one, "ma", 0, sub=True),       # the status' degenerate flags
            CordicWait(),
            mac(Out(0), CordicOut(0, "ang"), one, zero, 16, 16),
            mac(Out(1), CordicOut(1, "ang"), one, zero, 16, 16),
-           mac(DEGEN, "thr", one, "ma", 0, sub=True),
            Output()]
 
     sample = (*front, *start, *predict_q, *rot, *cov,

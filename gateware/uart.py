@@ -202,8 +202,11 @@ class UARTTransmitter(wiring.Component):
         m.d.comb += [self.tx.eq(shreg[0]),
                      self.busy.eq(~idle),
                      self.i.ready.eq(idle | (nco.tick & (left == 1)))]
-        # an idle line starts a frame at once, with a fresh bit period
-        with m.If(idle & self.i.valid):
+        # an idle line starts a frame at once, with a fresh bit period: the accumulator is
+        # reloaded on every idle clock (its value is unused while idle), so an idle transmitter
+        # is a fixed state and a simulator may skip the time between bytes
+        # (sim/verilator_board.cpp)
+        with m.If(idle):
             m.d.sync += [nco.acc.eq(self.nco_increment), nco.tick.eq(0)]
         with m.Else():
             m.d.sync += nco.acc.eq(nco.next)

@@ -288,6 +288,7 @@ async def drive(io, sc):
         "wall_s": time.perf_counter() - wall,
         "cpu_s": time.process_time() - cpu, "model_cpu_s": model_cpu() - model0 if model_cpu
         else None,
+        "model_cycles": io.model_cycles() if hasattr(io, "model_cycles") else None,
     }
 
 
@@ -361,6 +362,9 @@ def summarize(out, backend):
         # CPU of the co-simulation loop in this process, and of it inside the Verilated model
         "loop_cpu_s": round(out["cpu_s"], 3),
         "model_cpu_s": None if out["model_cpu_s"] is None else round(out["model_cpu_s"], 3),
+        # the Verilated model's evaluations and the idle cycles it skipped (profile figures)
+        **({"model_cycles_evaluated": out["model_cycles"][0],
+            "model_cycles_skipped": out["model_cycles"][1]} if out.get("model_cycles") else {}),
         "pc_bytes": pc, **acc,
         **({"stopped_early_s": out["stopped_ps"] / PS} if out.get("stopped_ps") is not None else {}),
         **({"stream_identical_without_status": _without_status(pc) == out["imu_bytes"]}

@@ -185,8 +185,11 @@ def report_lines(s, imu="model"):
            + (f" (saturated: {', '.join(s['status_saturated'])})" if s["status_saturated"]
               else ""))
     if s.get("model_cpu_s") is not None:
+        skip = (f"; {s['model_cycles_evaluated']:,} clock edges evaluated, "
+                f"{s['model_cycles_skipped']:,} idle ones skipped"
+                if s.get("model_cycles_evaluated") is not None else "")
         yield (f"  CPU: {s['loop_cpu_s']:.2f} s in the loop, {s['model_cpu_s']:.2f} s of it in "
-               f"the Verilated model")
+               f"the Verilated model{skip}")
     yield (f"  {s['sim_cycles']} cycles in {s['wall_s']:.2f} s wall "
            f"({s['cycles_per_s']:,} cycles/s), {s['wakeups']} testbench wake-ups")
 

@@ -28,6 +28,8 @@ _SIGS = {
     "board_now": ([ctypes.c_void_p], _u64),
     "board_run_cpu_ns": ([], _u64),
     "board_evals": ([ctypes.c_void_p], _u64),
+    "board_skipped": ([ctypes.c_void_p], _u64),
+    "board_skip_idle": ([ctypes.c_void_p, ctypes.c_int], ctypes.c_int),
     "board_get": ([ctypes.c_void_p, ctypes.c_int], _u64),
     "board_pc_baud": ([ctypes.c_void_p, _u64, _u64], None),
     "board_pc_take": ([ctypes.c_void_p, _u64, ctypes.POINTER(_u64), ctypes.POINTER(_u64),
@@ -178,6 +180,12 @@ class _NativeIO:
     def model_cpu_s(self):
         """CPU seconds spent inside the model (all runs of this library so far)."""
         return self.b.lib.board_run_cpu_ns() / 1e9
+
+    def model_cycles(self):
+        """(rising edges evaluated, idle ones skipped) of this board so far."""
+        lib, h = self.b.lib, self.b.h
+        skipped = lib.board_skipped(h)
+        return lib.board_evals(h) - skipped, skipped
 
 
 def run_native(sc):

@@ -298,8 +298,15 @@ def native_board(config, build_root=BUILD_ROOT):
     _check_run(cmd, "verilating the board")
     direct = any("Vboard_fast___024root___eval(" in p.read_text()
                  for p in mdir.glob("Vboard_fast___024root__0*.cpp"))
+    # idle skipping compares the root object's bytes, so all state must live there: no other
+    # module class (Verilator inlines every module of this design; a larger one might not be)
+    classes = {p.name for p in mdir.glob("Vboard_fast*.h")}
+    only_root = classes == {"Vboard_fast.h", "Vboard_fast__Syms.h", "Vboard_fast___024root.h",
+                            "Vboard_fast__pch.h"}
+    defines = (["-DBOARD_DIRECT_EVAL"] if direct else []) + (["-DBOARD_SKIP_IDLE"] if only_root
+                                                             else [])
     make = ["make", "-j2", "-C", str(mdir), "-f", "Vboard_fast.mk", *NATIVE_MAKE,
-            *(["OPT=-DBOARD_DIRECT_EVAL"] if direct else []), lib.name]
+            *([f"OPT={' '.join(defines)}"] if defines else []), lib.name]
     _check_run(make, "compiling the board library")
     if not lib.is_file():
         raise RuntimeError(f"the board build wrote no {lib}")

@@ -11,6 +11,13 @@
 // Time-step semantics are those of the cocotb backends: inputs scheduled at time t are applied
 // before the clock edge at t is evaluated; Amaranth's sync logic is posedge only, so a falling
 // edge costs no evaluation (only Verilator's record of the clock's last value is reset).
+//
+// Idle stretches are skipped exactly: when two consecutive rising-edge evaluations with no input
+// change in between leave the model's whole state (every byte of the root object, which holds
+// all of it: the build checks that Verilator made no other module class) unchanged, the state
+// is a fixed point of the clock, and every later cycle before the next scheduled input change
+// (or `until`) would reproduce it; those cycles are counted, not evaluated. The relay between
+// IMU frames is such a fixed point (no free-running counter), most of a streaming run's time.
 #include <algorithm>
 #include <cstdint>
 #include <ctime>
@@ -149,7 +156,15 @@ struct Board {
     std::vector<std::pair<uint64_t, uint8_t>> imu_edges;
     std::vector<StatusEntry> status_log;
     uint32_t status_prev[STATUS_WORDS > 0 ? STATUS_WORDS : 1] = {0};
-    uint64_t evals = 0;
+    uint64_t evals = 0, skipped = 0;
+#ifdef BOARD_SKIP_IDLE
+    // snapshot of the root after a quiet rising edge, compared after the next one
+    static constexpr size_t STATE_BYTES = sizeof(Vboard_fast___024root);
+    alignas(64) unsigned char snap[STATE_BYTES];
+    bool armed = false, skip_enabled = true;
+    unsigned quiet = 0;
+    static constexpr unsigned CHECK_EVERY = 16;   // quiet rising edges between snapshots
+#endif
 
     explicit Board(uint64_t half_ps) : half(half_ps), next_edge(half_ps) {
         top = new Vboard_fast(&ctx, "");
@@ -178,6 +193,19 @@ struct Board {
         top->eval();
 #endif
     }
+#ifdef BOARD_SKIP_IDLE
+    // Just after a rising edge whose evaluation is a fixed point: count, without evaluating,
+    // every whole clock cycle (falling then rising edge) that lies before `t_end`. The state
+    // after them is the state now; the edges at or after t_end run as usual.
+    void skip_idle(uint64_t t_end) {
+        uint64_t period = 2 * half;           // next_edge is the coming falling edge
+        if (t_end <= next_edge + half) return;
+        uint64_t m = (t_end - next_edge - half - 1) / period + 1;
+        next_edge += m * period;
+        evals += m;
+        skipped += m;
+    }
+#endif
     // 1: stopped after the step at `now` in which imu_tx changed; 0: every step before `until`.
     int run(uint64_t until, int stop_on_imu_tx) {
         const uint64_t NEVER = ~0ULL;
@@ -205,6 +233,23 @@ struct Board {
             }
             if (!(rise || changed)) continue;
             eval();
+#ifdef BOARD_SKIP_IDLE
+            if (rise && clk && !changed && skip_enabled) {
+                const void* state = top->rootp;
+                if (armed) {
+                    armed = false;
+                    if (std::memcmp(snap, state, STATE_BYTES) == 0) skip_idle(q.empty() ? until
+                                                                     : std::min(until, q.top().t));
+                } else if (++quiet >= CHECK_EVERY) {
+                    quiet = 0;
+                    std::memcpy(snap, state, STATE_BYTES);
+                    armed = true;
+                }
+            } else {
+                armed = false;
+                quiet = 0;
+            }
+#endif
             uint8_t p = top->pc_tx;
             if (p != pc_prev) {
                 pc_prev = p;
@@ -272,6 +317,19 @@ int board_run(void* h, uint64_t until_ps, int stop_on_imu_tx) {
 uint64_t board_run_cpu_ns() { return run_cpu_ns; }
 uint64_t board_now(void* h) { return static_cast<Board*>(h)->now; }
 uint64_t board_evals(void* h) { return static_cast<Board*>(h)->evals; }
+// rising edges counted in board_evals without being evaluated (idle skips)
+uint64_t board_skipped(void* h) { return static_cast<Board*>(h)->skipped; }
+// 1 when this build can skip idle stretches; `enable` 0 evaluates every cycle (the reference
+// the skip is tested against)
+int board_skip_idle(void* h, int enable) {
+#ifdef BOARD_SKIP_IDLE
+    static_cast<Board*>(h)->skip_enabled = enable != 0;
+    return 1;
+#else
+    (void)h, (void)enable;
+    return 0;
+#endif
+}
 uint64_t board_get(void* h, int pin) { return port_get(static_cast<Board*>(h)->top, pin); }
 
 void board_pc_baud(void* h, uint64_t num, uint64_t den) { static_cast<Board*>(h)->pc.configure(num, den); }

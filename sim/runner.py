@@ -232,8 +232,11 @@ BOARD_CPP = Path(__file__).resolve().parent / "verilator_board.cpp"
 VERILATOR_ARGS = ["-O3", "--x-assign", "fast", "--x-initial", "fast", "-Wno-fatal", "-Wno-WIDTH",
                   "-Wno-UNOPTFLAT"]
 # -O3 on the model (the default -Os costs ~30 % here); native code: the library is built on
-# the machine that runs it, under build/
-NATIVE_MAKE = ["OPT_FAST=-O3 -march=native", "OPT_SLOW=-O1", "OPT_GLOBAL=-O2"]
+# the machine that runs it, under build/; -fno-semantic-interposition lets the compiler inline
+# the model's scheduling functions into each other (in a shared library each call would
+# otherwise go through the PLT, and none is inlined: 18 % of the model's time here)
+NATIVE_MAKE = ["OPT_FAST=-O3 -march=native -fno-semantic-interposition", "OPT_SLOW=-O1",
+               "OPT_GLOBAL=-O2"]
 _SET = {1: "CData", 8: "CData", 16: "SData", 32: "IData", 64: "QData"}
 
 

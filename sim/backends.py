@@ -362,7 +362,7 @@ def summarize(out, backend):
         # CPU of the co-simulation loop in this process, and of it inside the Verilated model
         "loop_cpu_s": round(out["cpu_s"], 3),
         "model_cpu_s": None if out["model_cpu_s"] is None else round(out["model_cpu_s"], 3),
-        # the Verilated model's evaluations and the idle cycles it skipped (profile figures)
+        # the Verilated model's evaluated and skipped clock edges (profile figures)
         **({"model_cycles_evaluated": out["model_cycles"][0],
             "model_cycles_skipped": out["model_cycles"][1]} if out.get("model_cycles") else {}),
         "pc_bytes": pc, **acc,

@@ -186,7 +186,7 @@ def report_lines(s, imu="model"):
               else ""))
     if s.get("model_cpu_s") is not None:
         skip = (f"; {s['model_cycles_evaluated']:,} clock edges evaluated, "
-                f"{s['model_cycles_skipped']:,} idle ones skipped"
+                f"{s['model_cycles_skipped']:,} skipped (nothing but bit clocks moving)"
                 if s.get("model_cycles_evaluated") is not None else "")
         yield (f"  CPU: {s['loop_cpu_s']:.2f} s in the loop, {s['model_cpu_s']:.2f} s of it in "
                f"the Verilated model{skip}")

@@ -61,9 +61,11 @@ class NativeBoard:
 
     CHUNK = 4096
 
-    def __init__(self, lib_path, half_ps, pc_baud):
+    def __init__(self, lib_path, half_ps, pc_baud, skip=True):
         self.lib = lib = _load(lib_path)
         self.h = lib.board_new(half_ps)
+        # skip=False: evaluate every clock cycle (the reference the skipping is tested against)
+        self.skips = bool(lib.board_skip_idle(self.h, 1 if skip else 0)) and skip
         self.pins = {lib.board_port_name(i).decode(): i for i in range(lib.board_port_count())}
         self.status_words = lib.board_status_words()
         baud = Fraction(pc_baud).limit_denominator(10**6)
@@ -182,16 +184,18 @@ class _NativeIO:
         return self.b.lib.board_run_cpu_ns() / 1e9
 
     def model_cycles(self):
-        """(rising edges evaluated, idle ones skipped) of this board so far."""
+        """(rising edges evaluated, skipped ones) of this board so far."""
         lib, h = self.b.lib, self.b.h
         skipped = lib.board_skipped(h)
         return lib.board_evals(h) - skipped, skipped
 
 
-def run_native(sc):
-    """Run scenario `sc` on the Verilated relay; return drive's raw outcome."""
+def run_native(sc, skip=True):
+    """Run scenario `sc` on the Verilated relay; return drive's raw outcome. `skip=False`
+    evaluates every clock cycle instead of skipping those that provably change nothing but
+    the UARTs' bit clocks (sim/verilator_board.cpp): the same outcome, slower."""
     lib = runner.native_board(sc.relay)
-    board = NativeBoard(lib, sc.half_period_ps, sc.relay.pc_baud)
+    board = NativeBoard(lib, sc.half_period_ps, sc.relay.pc_baud, skip)
     try:
         return run_sync(drive(_NativeIO(board, sc.relay.kalman), sc))
     finally:

@@ -12,14 +12,23 @@
 // before the clock edge at t is evaluated; Amaranth's sync logic is posedge only, so a falling
 // edge costs no evaluation (only Verilator's record of the clock's last value is reset).
 //
-// Idle stretches are skipped exactly: when two consecutive rising-edge evaluations with no input
-// change in between leave the model's whole state (every byte of the root object, which holds
-// all of it: the build checks that Verilator made no other module class) unchanged, the state
-// is a fixed point of the clock, and every later cycle before the next scheduled input change
-// (or `until`) would reproduce it; those cycles are counted, not evaluated. The relay between
-// IMU frames is such a fixed point (no free-running counter), most of a streaming run's time.
+// Idle stretches are skipped exactly. The model's whole state is its root object (the build
+// checks that Verilator made no other module class). After a few rising edges with no input
+// change, consecutive post-edge states A, B, C are compared:
+//  * A == B: the state is a fixed point of the clock; every cycle before the next scheduled
+//    input change (or `until`) would reproduce it.
+//  * otherwise, if every byte outside the relay's phase accumulators (its UARTs' bit clocks:
+//    NCO_MEMBERS in board_nco.h, `acc` and its sum `total`) is the same in A, B and C, and each
+//    accumulator either stays or grows by its increment at both steps, then, by the
+//    accumulators' construction (gateware/uart.py _NCO: they reach the rest of the design only
+//    through the carry out, registered as `tick`), every following cycle repeats that step
+//    until an accumulator comes within two increments of its carry.
+// The cycles so found are counted, not evaluated (the accumulators advanced arithmetically);
+// the edges from there on run as usual. Between IMU frames the relay is at a fixed point, and
+// within a character only the bit clocks move between bit ticks: most cycles are skipped.
 #include <algorithm>
 #include <cstdint>
+#include <bit>
 #include <ctime>
 #include <cstring>
 #include <queue>
@@ -29,6 +38,9 @@
 #include "Vboard_fast___024root.h"
 #include "verilated.h"
 #include "board_ports.h"    // generated per build: the wrapper's ports (PORT_LIST, STATUS_WORDS)
+#ifdef BOARD_SKIP_IDLE
+#include "board_nco.h"      // generated per build: the phase accumulators (NCO_MEMBERS)
+#endif
 
 #ifdef BOARD_DIRECT_EVAL
 // eval_step() also takes two mutexes per call (deleter, thread message queue), about a third of
@@ -158,12 +170,20 @@ struct Board {
     uint32_t status_prev[STATUS_WORDS > 0 ? STATUS_WORDS : 1] = {0};
     uint64_t evals = 0, skipped = 0;
 #ifdef BOARD_SKIP_IDLE
-    // snapshot of the root after a quiet rising edge, compared after the next one
+    static_assert(std::endian::native == std::endian::little);
     static constexpr size_t STATE_BYTES = sizeof(Vboard_fast___024root);
-    alignas(64) unsigned char snap[STATE_BYTES];
-    bool armed = false, skip_enabled = true;
-    unsigned quiet = 0;
-    static constexpr unsigned CHECK_EVERY = 16;   // quiet rising edges between snapshots
+    static constexpr unsigned WAIT_MIN = 4, WAIT_MAX = 1024;   // quiet edges before a check
+    struct Counter {
+        size_t off, size;
+        uint64_t limit, inc;      // the carry comes at `limit` (2^width of the accumulator)
+    };
+    std::vector<Counter> counters;
+    std::vector<std::pair<size_t, size_t>> rest;   // [begin, end) bytes outside the counters
+    alignas(64) unsigned char snap_a[STATE_BYTES], snap_b[STATE_BYTES];
+    int phase = 0;                // 0: counting quiet edges; 1: A taken; 2: A and B taken
+    bool skip_enabled = true;
+    unsigned quiet = 0, wait = WAIT_MIN;           // doubles after each failed check
+    uint64_t until_ = 0;
 #endif
 
     explicit Board(uint64_t half_ps) : half(half_ps), next_edge(half_ps) {
@@ -173,6 +193,23 @@ struct Board {
         pc_prev = top->pc_tx;
         imu_prev = top->imu_tx;
         read_status(status_prev);
+#ifdef BOARD_SKIP_IDLE
+        auto* base = reinterpret_cast<unsigned char*>(top->rootp);
+#define BOARD_NCO(member, width, increment)                                                   \
+        counters.push_back(Counter{                                                           \
+            (size_t)(reinterpret_cast<unsigned char*>(&top->rootp->member) - base),           \
+            sizeof(top->rootp->member), 1ULL << (width), (increment)});
+        NCO_MEMBERS(BOARD_NCO)
+#undef BOARD_NCO
+        std::sort(counters.begin(), counters.end(),
+                  [](const Counter& x, const Counter& y) { return x.off < y.off; });
+        size_t at = 0;
+        for (const Counter& c : counters) {
+            if (c.off > at) rest.push_back({at, c.off});
+            at = c.off + c.size;
+        }
+        if (at < STATE_BYTES) rest.push_back({at, STATE_BYTES});
+#endif
     }
     ~Board() {
         top->final();
@@ -194,21 +231,86 @@ struct Board {
 #endif
     }
 #ifdef BOARD_SKIP_IDLE
-    // Just after a rising edge whose evaluation is a fixed point: count, without evaluating,
-    // every whole clock cycle (falling then rising edge) that lies before `t_end`. The state
-    // after them is the state now; the edges at or after t_end run as usual.
-    void skip_idle(uint64_t t_end) {
+    static uint64_t load(const unsigned char* p, size_t n) {
+        uint64_t v = 0;
+        std::memcpy(&v, p, n);
+        return v;
+    }
+    bool rest_equal(const unsigned char* x, const unsigned char* y) const {
+        for (auto [b, e] : rest)
+            if (std::memcmp(x + b, y + b, e - b) != 0) return false;
+        return true;
+    }
+    // Whole cycles the model may skip after post-edge states A, B, C (C: the root now): 0 if
+    // none, UINT64_MAX if no accumulator moves.
+    uint64_t skippable(const unsigned char* a, const unsigned char* b,
+                       const unsigned char* c) const {
+        if (!rest_equal(a, b) || !rest_equal(b, c)) return 0;
+        uint64_t k = ~0ULL;
+        for (const Counter& n : counters) {
+            uint64_t va = load(a + n.off, n.size), vb = load(b + n.off, n.size),
+                     vc = load(c + n.off, n.size);
+            uint64_t d = vb - va;
+            if (vc - vb != d || (d != 0 && d != n.inc)) return 0;
+            if (d == 0) continue;
+            if (vc >= n.limit) return 0;
+            uint64_t steps = (n.limit - 1 - vc) / d;   // increments that stay below the carry
+            if (steps <= 2) return 0;
+            k = std::min(k, steps - 2);
+        }
+        return k;
+    }
+    // Count, without evaluating, min(k, every whole cycle (falling then rising edge) before
+    // the next input change or `until`); the accumulators advance by their step (C - B) per
+    // cycle, the rest of the state stays.
+    void skip(uint64_t k, const unsigned char* b, const unsigned char* c) {
+        uint64_t t_end = q.empty() ? until_ : std::min(until_, q.top().t);
         uint64_t period = 2 * half;           // next_edge is the coming falling edge
         if (t_end <= next_edge + half) return;
-        uint64_t m = (t_end - next_edge - half - 1) / period + 1;
+        uint64_t m = std::min(k, (t_end - next_edge - half - 1) / period + 1);
+        auto* base = reinterpret_cast<unsigned char*>(top->rootp);
+        for (const Counter& n : counters) {
+            uint64_t vc = load(c + n.off, n.size), v = vc + m * (vc - load(b + n.off, n.size));
+            std::memcpy(base + n.off, &v, n.size);
+        }
         next_edge += m * period;
         evals += m;
         skipped += m;
+    }
+    void checked(bool found) {
+        phase = 0;
+        quiet = 0;
+        wait = found ? WAIT_MIN : std::min(2 * wait, WAIT_MAX);
+    }
+    // after a rising edge with no input change
+    void quiet_edge() {
+        const auto* state = reinterpret_cast<const unsigned char*>(top->rootp);
+        if (phase == 0) {
+            if (++quiet >= wait) {
+                std::memcpy(snap_a, state, STATE_BYTES);
+                phase = 1;
+            }
+        } else if (phase == 1) {
+            if (std::memcmp(snap_a, state, STATE_BYTES) == 0) {      // a fixed point
+                checked(true);
+                skip(~0ULL, state, state);
+            } else {
+                std::memcpy(snap_b, state, STATE_BYTES);
+                phase = 2;
+            }
+        } else {
+            uint64_t k = skippable(snap_a, snap_b, state);
+            checked(k > 0);
+            if (k > 0) skip(k, snap_b, state);
+        }
     }
 #endif
     // 1: stopped after the step at `now` in which imu_tx changed; 0: every step before `until`.
     int run(uint64_t until, int stop_on_imu_tx) {
         const uint64_t NEVER = ~0ULL;
+#ifdef BOARD_SKIP_IDLE
+        until_ = until;
+#endif
         for (;;) {
             uint64_t te = q.empty() ? NEVER : q.top().t;
             uint64_t t = std::min(next_edge, te);
@@ -233,23 +335,6 @@ struct Board {
             }
             if (!(rise || changed)) continue;
             eval();
-#ifdef BOARD_SKIP_IDLE
-            if (rise && clk && !changed && skip_enabled) {
-                const void* state = top->rootp;
-                if (armed) {
-                    armed = false;
-                    if (std::memcmp(snap, state, STATE_BYTES) == 0) skip_idle(q.empty() ? until
-                                                                     : std::min(until, q.top().t));
-                } else if (++quiet >= CHECK_EVERY) {
-                    quiet = 0;
-                    std::memcpy(snap, state, STATE_BYTES);
-                    armed = true;
-                }
-            } else {
-                armed = false;
-                quiet = 0;
-            }
-#endif
             uint8_t p = top->pc_tx;
             if (p != pc_prev) {
                 pc_prev = p;
@@ -272,6 +357,16 @@ struct Board {
                 imu_edges.push_back({t, m});
                 if (stop_on_imu_tx) return 1;
             }
+#ifdef BOARD_SKIP_IDLE
+            if (skip_enabled) {
+                if (rise && clk && !changed) {
+                    quiet_edge();
+                } else {
+                    phase = 0;
+                    quiet = 0;
+                }
+            }
+#endif
         }
     }
 };

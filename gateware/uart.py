@@ -7,7 +7,7 @@ guarantee is < 0.1 %) for any clock of at least 16 x the baud rate.
 """
 import math
 
-from amaranth import Cat, Module, Signal
+from amaranth import Cat, Module, Mux, Signal
 from amaranth.lib import cdc, stream, wiring
 from amaranth.lib.wiring import In, Out
 
@@ -202,14 +202,15 @@ class UARTTransmitter(wiring.Component):
         m.d.comb += [self.tx.eq(shreg[0]),
                      self.busy.eq(~idle),
                      self.i.ready.eq(idle | (nco.tick & (left == 1)))]
-        # an idle line starts a frame at once, with a fresh bit period: the accumulator is
-        # reloaded on every idle clock (its value is unused while idle), so an idle transmitter
-        # is a fixed state and a simulator may skip the time between bytes
-        # (sim/verilator_board.cpp)
-        with m.If(idle):
+        # an idle line starts a frame at once, with a fresh bit period; until then the
+        # accumulator holds (its value is unused while idle), so an idle transmitter is a fixed
+        # state and a simulator may skip the time between bytes (sim/verilator_board.cpp, which
+        # also needs the sum to stay the one `total` signal: hence the Mux, not an Elif).
+        # Holding costs no LUT on xc2vp (a clock enable); reloading every idle clock cost 16.
+        with m.If(idle & self.i.valid):
             m.d.sync += [nco.acc.eq(self.nco_increment), nco.tick.eq(0)]
         with m.Else():
-            m.d.sync += nco.acc.eq(nco.next)
+            m.d.sync += nco.acc.eq(Mux(idle, nco.acc, nco.next))
         with m.If(self.i.valid & self.i.ready):
             m.d.sync += [shreg.eq(Cat(0, self.i.payload)), left.eq(10)]
         with m.Elif(nco.tick & (left != 0)):

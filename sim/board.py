@@ -6,7 +6,9 @@ the imu_relay gateware, which runs on one of these backends (default: the fastes
 
   verilator  the emitted Verilog Verilated into a shared library (sim/verilator_board.cpp)
              that Python steps from one IMU-line window or imu_tx event to the next; real
-             100 MHz clock by default; pc_tx is decoded in C++ and handed over as bytes.
+             100 MHz clock by default; pc_tx is decoded in C++ and handed over as bytes;
+             clock cycles in which nothing but the UARTs' bit clocks move are counted, not
+             evaluated (exactly: the same bytes at the same times).
   icarus     cocotb 2 on Icarus Verilog, the emitted Verilog, real 100 MHz clock by default.
   amaranth   Amaranth's Python simulator. It runs some 10^4-10^5 clock cycles a second, so by
              default the relay's clock is scaled down to 16 x the baud (1.8432 MHz at

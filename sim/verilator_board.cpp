@@ -355,7 +355,13 @@ struct Board {
             if (m != imu_prev) {
                 imu_prev = m;
                 imu_edges.push_back({t, m});
-                if (stop_on_imu_tx) return 1;
+                if (stop_on_imu_tx) {
+#ifdef BOARD_SKIP_IDLE
+                    phase = 0;        // the next check starts afresh after Python's turn
+                    quiet = 0;
+#endif
+                    return 1;
+                }
             }
 #ifdef BOARD_SKIP_IDLE
             if (skip_enabled) {

@@ -326,10 +326,10 @@ def test_record_sim_bad_motion_or_rate(tmp_path):
     assert "not 150" in r.stderr
 
 
-@pytest.mark.slow
-@pytest.mark.skipif(not os.environ.get("HOST_BOARD_TEST"), reason="whole-board simulation takes "
-                    "about 2 minutes on Verilator; set HOST_BOARD_TEST=1 to run it")
+@pytest.mark.verilator
 def test_record_whole_board_on_verilator_then_analyze(tmp_path):
+    """The whole board at 100 MHz, 1.5 s (about 5 s here since the Verilator library skips the
+    cycles that change nothing; it was opt-in at ~2 minutes)."""
     r = run_cli("record", "--sim", "pitch-swing", "--seconds", "1.5", "--rate", "300",
                 "--backend", "verilator", "-o", tmp_path / "b.bin", timeout=900)
     assert r.returncode == 0, r.stderr[-2000:]

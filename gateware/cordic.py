@@ -1,8 +1,9 @@
 """Sequential CORDIC in vectoring mode: magnitude and atan2 of a vector, one iteration per clock."""
 import math
 
-from amaranth import Array, Const, Module, Mux, Signal, signed, unsigned
+from amaranth import Array, Cat, Const, Module, Mux, Signal, signed, unsigned
 from amaranth.lib import data, stream, wiring
+from amaranth.lib.memory import Memory
 from amaranth.lib.wiring import In, Out
 
 __all__ = ["CordicVectoring", "CordicVectoringPair", "atan_table", "cordic_gain"]
@@ -61,7 +62,7 @@ class CordicVectoring(wiring.Component):
         m = Module()
         iw = self.width + 2 + self.guard
         x = Signal(signed(iw))
-        y = Signal(signed(iw))
+        y = Signal(signed(iw + 1))       # the residual times 2**n (docs/kalman.md, CORDIC)
         z = Signal(signed(self.angle_bits))
         n = Signal(range(self.iterations))
         busy = Signal()
@@ -78,11 +79,13 @@ class CordicVectoring(wiring.Component):
             m.d.sync += [x.eq(self.i.payload.x << self.guard), y.eq(self.i.payload.y << self.guard),
                          z.eq(0), n.eq(0), busy.eq(1)]
         with m.Elif(busy):
-            # y < 0: rotate up (x -= y >> n, y += x >> n, z -= atan), else down; the
+            # y < 0: rotate up (x -= y >> 2n, y = 2 (y + x), z -= atan), else down; the
             # subtraction is an addition of the complement with the carry in set
             up = y[-1]
-            xs, ys = self._ashr(m, x, n, "xs"), self._ashr(m, y, n, "ys")
-            m.d.sync += [x.eq(x + Mux(up, ~ys, ys) + up), y.eq(y + Mux(up, xs, ~xs) + ~up),
+            ys = self._ashr(m, y, Cat(Const(0, 1), n), "ys")[:iw]
+            yn = Signal(signed(iw + 1))
+            m.d.comb += yn.eq(y + Mux(up, x, ~x) + ~up)
+            m.d.sync += [x.eq(x + Mux(up, ~ys, ys) + up), y.eq(yn << 1),
                          z.eq(z + Mux(up, ~atan[n], atan[n]) + up)]
             m.d.sync += n.eq(n + 1)
             with m.If(n == self.iterations - 1):
@@ -91,13 +94,18 @@ class CordicVectoring(wiring.Component):
 
 
 class CordicVectoringPair(wiring.Component):
-    """Two independent vectoring CORDICs sharing one shifter pair and one adder set.
+    """Two independent vectoring CORDICs sharing one shifter and one adder set.
 
     Each iteration is split into two pipeline stages (shift, then add) and the two vectors
-    take turns, so each stage holds half the logic depth of `CordicVectoring` while both
-    results are ready after 2 * iterations + 2 clocks, as long as two sequential passes.
-    Input `i`: {x0, y0, x1, y1}; output `o`: {magnitude0, angle0, magnitude1, angle1}; same
-    arithmetic, bit for bit, as `CordicVectoring` on each vector.
+    take turns, so both results are ready 2 * iterations clocks after the second vector
+    arrives. The vectors' words rotate through two register sets instead of being selected
+    by lane multiplexers: the shifter always reads `front`, the adders always update `back`
+    (the vector shifted the clock before) into `front`, and `back` takes `front`; an input
+    vector enters `front` the same way, so loading is the same rotation. The atan table is a
+    small ROM read one clock ahead. Input `i`: {x, y}, two transfers per pass (vector 0, then
+    vector 1, which starts it); output `o`: {magnitude0, angle0, magnitude1, angle1} and
+    `raw0`, `raw1` (the final x with its `guard` fraction bits: magnitude = round(raw /
+    2**guard)); same arithmetic, bit for bit, as `CordicVectoring` on each vector.
     """
 
     def __init__(self, width=26, iterations=22, guard=3, angle_bits=32):
@@ -105,63 +113,60 @@ class CordicVectoringPair(wiring.Component):
         self.width, self.iterations, self.guard, self.angle_bits = width, iterations, guard, angle_bits
         self.table = atan_table(iterations, angle_bits)
         sw = signed(width)
+        iw = width + 2 + guard
         super().__init__({
-            "i": In(stream.Signature(data.StructLayout({"x0": sw, "y0": sw, "x1": sw, "y1": sw}))),
+            "i": In(stream.Signature(data.StructLayout({"x": sw, "y": sw}))),
             "o": Out(stream.Signature(data.StructLayout({
                 "magnitude0": unsigned(width + 1), "angle0": signed(angle_bits),
-                "magnitude1": unsigned(width + 1), "angle1": signed(angle_bits)}))),
+                "magnitude1": unsigned(width + 1), "angle1": signed(angle_bits),
+                "raw0": signed(iw), "raw1": signed(iw)}))),
         })
 
     def elaborate(self, platform):
         m = Module()
-        iw = self.width + 2 + self.guard
-        x = [Signal(signed(iw), name=f"x{k}") for k in range(2)]
-        y = [Signal(signed(iw), name=f"y{k}") for k in range(2)]
-        z = [Signal(signed(self.angle_bits), name=f"z{k}") for k in range(2)]
-        n = Signal(range(self.iterations + 1))
-        lane = Signal()              # vector in the shift stage this clock
-        busy = Signal()
-        s2_valid = Signal()          # the add stage holds lane ~lane's shifted values
-        xs, ys = Signal(signed(iw)), Signal(signed(iw))
-        up = Signal()
-        at = Signal(signed(self.angle_bits))
-        atan = Array(Const(v, signed(self.angle_bits)) for v in self.table)
-        rnd = 1 << (self.guard - 1)
+        iw, g, ab = self.width + 2 + self.guard, self.guard, self.angle_bits
+        fx, bx = Signal(signed(iw), name="front_x"), Signal(signed(iw), name="back_x")
+        fy, by = Signal(signed(iw + 1), name="front_y"), Signal(signed(iw + 1), name="back_y")
+        fz, bz = Signal(signed(ab), name="front_z"), Signal(signed(ab), name="back_z")
+        c = Signal(range(2 * self.iterations + 1))   # clock of the pass from 1, 0 at rest
+        busy, second = Signal(), Signal()
+        ys = Signal(signed(iw))      # back's y >> 2n, shifted last clock
+        up = Signal()                # back's y < 0
+        m.submodules.atan = rom = Memory(shape=signed(ab), depth=self.iterations, init=self.table,
+                                         attrs={"ram_style": "block", "rom_style": "block"})
+        rd = rom.read_port()
+        at = rd.data                 # atan[n] of back's iteration n
+        # the vector shifted at clock c is at iteration c // 2 (vector 0 starts one ahead)
+        m.d.comb += rd.addr.eq(c[1:])
+        rnd = 1 << (g - 1)
         m.d.comb += [
             self.i.ready.eq(~busy & ~self.o.valid),
-            self.o.payload.magnitude0.eq((x[0] + rnd) >> self.guard),
-            self.o.payload.magnitude1.eq((x[1] + rnd) >> self.guard),
-            self.o.payload.angle0.eq(z[0]), self.o.payload.angle1.eq(z[1]),
+            self.o.payload.raw0.eq(bx), self.o.payload.raw1.eq(fx),
+            self.o.payload.magnitude0.eq((bx + rnd) >> g),
+            self.o.payload.magnitude1.eq((fx + rnd) >> g),
+            self.o.payload.angle0.eq(bz), self.o.payload.angle1.eq(fz),
         ]
         with m.If(self.o.valid & self.o.ready):
             m.d.sync += self.o.valid.eq(0)
+        # the adders: back's iteration (x += |y| >> 2n, y = 2 (y -+ x), z +-= atan)
+        xn, yn, zn = Signal(signed(iw)), Signal(signed(iw + 1)), Signal(signed(ab))
+        m.d.comb += [xn.eq(bx + Mux(up, ~ys, ys) + up), yn.eq(by + Mux(up, bx, ~bx) + ~up),
+                     zn.eq(bz + Mux(up, ~at, at) + up)]
+        load = self.i.valid & self.i.ready
         p = self.i.payload
-        with m.If(self.i.valid & self.i.ready):
-            m.d.sync += [x[0].eq(p.x0 << self.guard), y[0].eq(p.y0 << self.guard),
-                         x[1].eq(p.x1 << self.guard), y[1].eq(p.y1 << self.guard),
-                         z[0].eq(0), z[1].eq(0), n.eq(0), lane.eq(0), busy.eq(1),
-                         s2_valid.eq(0)]
+        with m.If(load | busy):
+            # a loaded vector's iteration 0 shift is by 0 (c is 0 at rest): nothing special
+            m.d.sync += [ys.eq(CordicVectoring._ashr(m, fy, Cat(Const(0, 1), c[1:]), "ys")[:iw]),
+                         up.eq(fy[-1]), bx.eq(fx), by.eq(fy), bz.eq(fz),
+                         fx.eq(Mux(load, p.x << g, xn)), fy.eq(Mux(load, p.y << g, yn << 1)),
+                         fz.eq(Mux(load, 0, zn))]
+        with m.If(load):
+            m.d.sync += second.eq(~second)
+            with m.If(second):
+                m.d.sync += [c.eq(1), busy.eq(1)]
         with m.Elif(busy):
-            # shift stage: lane `lane`, iteration n
-            xl, yl = Mux(lane, x[1], x[0]), Mux(lane, y[1], y[0])
-            xin, yin = Signal(signed(iw)), Signal(signed(iw))
-            m.d.comb += [xin.eq(xl), yin.eq(yl)]
-            m.d.sync += [xs.eq(CordicVectoring._ashr(m, xin, n, "xs")),
-                         ys.eq(CordicVectoring._ashr(m, yin, n, "ys")),
-                         up.eq(yin[-1]), at.eq(atan[n]), s2_valid.eq(n < self.iterations),
-                         lane.eq(~lane)]
-            with m.If(lane):
-                m.d.sync += n.eq(n + 1)
-            with m.If((n == self.iterations) & lane):
-                m.d.sync += [busy.eq(0), self.o.valid.eq(1)]
-        # add stage: the other lane, with the values shifted last clock
-        # one adder set for both lanes (the add stage works on the lane shifted last clock)
-        xa, ya, za = Mux(lane, x[0], x[1]), Mux(lane, y[0], y[1]), Mux(lane, z[0], z[1])
-        xn, yn, zn = Signal(signed(iw)), Signal(signed(iw)), Signal(signed(self.angle_bits))
-        m.d.comb += [xn.eq(xa + Mux(up, ~ys, ys) + up), yn.eq(ya + Mux(up, xs, ~xs) + ~up),
-                     zn.eq(za + Mux(up, ~at, at) + up)]
-        with m.If(s2_valid):
-            for k in range(2):
-                with m.If(lane == (1 - k)):      # lane was k last clock
-                    m.d.sync += [x[k].eq(xn), y[k].eq(yn), z[k].eq(zn)]
+            m.d.sync += c.eq(c + 1)
+            # the last add (vector 1, iteration iterations - 1) is this clock
+            with m.If(c == 2 * self.iterations):
+                m.d.sync += [busy.eq(0), c.eq(0), self.o.valid.eq(1)]
         return m

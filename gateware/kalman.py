@@ -7,7 +7,7 @@ gateware.kalman_compiler generates from a gateware.kalman_program Program; the b
 model (gateware.kalman_model) interprets the same Program. docs/kalman.md: formats, error
 budget, schedule.
 """
-from amaranth import Array, Cat, Const, Module, Mux, Signal, signed
+from amaranth import Array, Cat, Const, Module, Mux, Signal, signed, unsigned
 from amaranth.lib import data, stream, wiring
 from amaranth.lib.memory import Memory
 from amaranth.lib.wiring import In, Out
@@ -29,43 +29,52 @@ __all__ = ["AttitudeResult", "CalibWrite", "KalmanDatapath", "SerialDivider"]
 # what travels down the MAC pipeline with an issued op (stage k reads ctl[k])
 Ctl = data.StructLayout({
     "take": 1, "a_kind": 3, "neg": 1, "b_kind": 1, "b_gyro": 1, "cin": 2, "cabs": 1,
-    "dstart": 1, "c_addr": ADDR_W, "sh": 4, "sub": 1, "w": 2, "zd": 1, "dst": 2,
+    "dstart": 1, "c_addr": ADDR_W, "sh": 4, "sub": 1, "dneg": 1, "w": 2, "zd": 1, "dst": 2,
     "dst_addr": ADDR_W,
 })
 
 
 class SerialDivider(wiring.Component):
-    """trunc(num * 2**frac / den) for den > 0, one quotient bit per clock (restoring);
-    |num| >= den saturates to +-(2**frac - 1), and so does den <= 0 (as in the model: a
-    diverged covariance gives one). `done` frac + 2 clocks after `start`."""
+    """|trunc(num * 2**frac / den)| for den > 0 and its sign, one quotient bit per clock
+    (restoring, one subtractor); |num| >= den saturates to 2**frac - 1, and so does den <= 0
+    (as in the model: a diverged covariance gives one; den is signed, so 2 rem - den >= 0 at
+    the first step). `done` frac + 3 clocks after `start`. The sign is not applied here: the datapath's accumulate adder does it
+    (gateware.kalman_compiler: a DivOut operand flips its op's add/subtract)."""
 
     def __init__(self, frac, width):
         self.frac, self.width = frac, width
         super().__init__({"start": In(1), "num": In(signed(width)), "den": In(signed(width)),
-                          "quotient": Out(signed(frac + 1)), "done": Out(1)})
+                          "quotient": Out(unsigned(frac)), "negative": Out(1), "done": Out(1)})
 
     def elaborate(self, platform):
         m = Module()
-        rem, den, quo = Signal(self.width + 2), Signal(self.width), Signal(self.frac)
-        cnt = Signal(range(self.frac))
-        neg, over, check, busy = Signal(), Signal(), Signal(), Signal()
-        rem2 = Cat(Const(0, 1), rem)
-        diff = Signal(signed(len(rem2) + 1))
+        w = self.width
+        rem, den, quo = Signal(w), Signal(signed(w)), self.quotient
+        lsb, first, over, busy = Signal(), Signal(), Signal(), Signal()
+        cnt = Signal(range(self.frac + 1))
+        # the first step compares |num| itself (its low bit shifted back in), later ones 2 rem
+        rem2 = Cat(lsb, rem)
+        diff = Signal(signed(w + 2))
         m.d.comb += diff.eq(rem2 - den)
         ge = ~diff[-1]
-        with m.If(self.start):
-            n = self.num
-            m.d.sync += [rem.eq(Mux(n[-1], -n, n)), den.eq(self.den), neg.eq(n[-1]), quo.eq(0),
-                         cnt.eq(0), check.eq(1), busy.eq(0), self.done.eq(0)]
-        with m.Elif(check):                     # its own clock: one carry chain per path
-            # den is kept unsigned: its top bit is the sign of a negative one
-            m.d.sync += [over.eq((rem >= den) | den[-1]), check.eq(0), busy.eq(1)]
+        nreg, load = Signal(signed(w)), Signal()
+        with m.If(self.start):                  # the operands straight from the read ports
+            m.d.sync += [nreg.eq(self.num), den.eq(self.den), load.eq(1), busy.eq(0),
+                         self.done.eq(0)]
+        with m.Elif(load):                      # |num| in its own clock: one carry chain
+            s = nreg[-1]
+            mag = Signal(w + 1)
+            m.d.comb += mag.eq((nreg.as_unsigned() ^ s.replicate(w)) + s)
+            m.d.sync += [rem.eq(mag[1:]), lsb.eq(mag[0]), self.negative.eq(s), load.eq(0),
+                         first.eq(1), cnt.eq(0), busy.eq(1)]
         with m.Elif(busy):
-            m.d.sync += [rem.eq(Mux(ge, diff, rem2)), quo.eq(Cat(ge, quo)), cnt.eq(cnt + 1)]
-            with m.If(cnt == self.frac - 1):
+            m.d.sync += [rem.eq(Mux(ge, diff, rem2)), lsb.eq(0), first.eq(0), cnt.eq(cnt + 1)]
+            with m.If(first):
+                m.d.sync += over.eq(ge)
+            with m.Else():
+                m.d.sync += quo.eq(Cat(ge | over, quo))
+            with m.If(cnt == self.frac):
                 m.d.sync += [busy.eq(0), self.done.eq(1)]
-        q = Mux(over, (1 << self.frac) - 1, quo)
-        m.d.comb += self.quotient.eq(Mux(neg, -q, q))
         return m
 
 
@@ -105,7 +114,7 @@ class KalmanDatapath(wiring.Component):
         st = _State(m)
         ins, ctrl_is = self._sequencer(m, rom, st, cordic, div)
         self._accept(m, ins, ctrl_is, st)
-        ctl = self._issue(m, ins, st, rd_a, rd_b)
+        ctl = self._issue(m, ins, st, rd_a, rd_b, div)
         self._operands(m, ctl[1], st, rd_a.data, rd_b.data, cordic, div)
         res, ovf = self._mac(m, ctl, st, rd_c)
         self._write(m, ctl[5], res, ovf, st, wr, ctrl_is)
@@ -152,7 +161,7 @@ class KalmanDatapath(wiring.Component):
                          st.step.eq(Mux(st.first, 1, Mux(big, kp.STEP_MAX, d)))]
         assert COUNTER_MODULO == 1 << 15
 
-    def _issue(self, m, ins, st, rd_a, rd_b):
+    def _issue(self, m, ins, st, rd_a, rd_b, div):
         """Stage 0: A and B addresses (the rate index OR-ed into rate-table addresses), the
         op's control word into the pipeline."""
         def addr(a, use_rate):
@@ -164,7 +173,9 @@ class KalmanDatapath(wiring.Component):
         c0 = ctl[0]
         m.d.comb += [c0.take.eq(ins.issue & st.fetched), c0.cin.eq(Mux(st.fetched, ins.cin, 0)),
                      c0.dstart.eq(ins.dstart & st.fetched), c0.c_addr.eq(addr(ins.c_addr, ins.c_rate)),
-                     c0.sh.eq(ins.sh + (ins.sh_dt & dt_x))]
+                     c0.sh.eq(ins.sh + (ins.sh_dt & dt_x) if self.compiled.dt_shift else ins.sh),
+                     # a quotient is read as its magnitude; its sign flips the op's +-
+                     c0.dneg.eq((ins.a_kind == A_KINDS.index("div")) & div.negative)]
         m.d.comb += [c0[f].eq(ins[f]) for f in ("a_kind", "neg", "b_kind", "b_gyro", "cabs", "sub",
                                                 "w", "zd", "dst", "dst_addr")]
         m.d.sync += [ctl[k].eq(ctl[k - 1]) for k in range(1, 6)]
@@ -182,21 +193,20 @@ class KalmanDatapath(wiring.Component):
         acc_default = Array(Const(x, 16) for x in kp.ACC_SCALE_DEFAULT)[st.sens]
         scale = Mux(sc == 0, Mux(ctl.b_gyro, kp.GYRO_SCALE_DEFAULT, acc_default), sc)
         q = cordic.o.payload
-        src = dict(mem=ra, conv=diff, step=st.step, div=div.quotient, mag0=q.magnitude0,
-                   ang0=q.angle0, mag1=q.magnitude1, ang1=q.angle1)
+        # CORDIC magnitudes with their guard bits (the compiler adds the guard to the shift)
+        src = dict(mem=ra, conv=diff, step=st.step, div=div.quotient, mag0=q.raw0,
+                   ang0=q.angle0, mag1=q.raw1, ang1=q.angle1)
         a = Signal(signed(kp.MUL_W))
-        with m.Switch(ctl.a_kind):
-            for k in self.compiled.a_kinds:
-                with m.Case(k):
-                    m.d.comb += a.eq(src[A_KINDS[k]])
+        used = self.compiled.a_kinds
+        m.d.comb += a.eq(_mux_tree(ctl.a_kind, [A_KINDS[k if k in used else used[0]]
+                                                for k in range(len(A_KINDS))], src.get))
         m.d.sync += [st.ma.eq(a), st.mb.eq(Mux(ctl.b_kind, scale, rb))]
-        xa = Mux(ctl.cabs & ra[-1], -ra, ra)
-        x1, y1 = Signal(signed(kp.CORDIC_WIDTH)), Signal(signed(kp.CORDIC_WIDTH))
-        with m.If(ctl.cin == CIN["lane1"]):
-            m.d.sync += [x1.eq(xa), y1.eq(rb)]
-        m.d.comb += [cordic.i.valid.eq(ctl.cin == CIN["go"]),
-                     cordic.i.payload.x0.eq(xa), cordic.i.payload.y0.eq(rb),
-                     cordic.i.payload.x1.eq(x1), cordic.i.payload.y1.eq(y1),
+        cw = kp.CORDIC_WIDTH
+        neg = ctl.cabs & ra[cw - 1]             # |x|: one carry chain, (x ^ s) + s
+        xa = Signal(signed(cw))
+        m.d.comb += xa.eq((ra[:cw] ^ neg.replicate(cw)) + neg)
+        m.d.comb += [cordic.i.valid.eq(ctl.cin != CIN["none"]),
+                     cordic.i.payload.x.eq(xa), cordic.i.payload.y.eq(rb),
                      div.start.eq(ctl.dstart), div.num.eq(ra), div.den.eq(rb)]
 
     def _mac(self, m, ctl, st, rd_c):
@@ -214,17 +224,24 @@ class KalmanDatapath(wiring.Component):
                                  rbit_c.eq(prod[sh - 1] if sh else 0)]
         m.d.sync += [win.eq(win_c), rbit.eq(rbit_c)]
         m.d.comb += rd_c.addr.eq(ctl[3].c_addr)
-        total = Signal(signed(w + 4))
-        m.d.sync += total.eq(rd_c.data + Mux(ctl[4].sub, ~win, win) + (rbit ^ ctl[4].sub))
-        res, ovf = Signal(signed(w)), Signal()
+        total, sub = Signal(signed(w + 4)), ctl[4].sub ^ ctl[4].dneg
+        m.d.sync += total.eq(rd_c.data + Mux(sub, ~win, win) + (rbit ^ sub))
+        # saturation to the op's width, bit by bit: the bits from width - 1 up are the sign
+        # (fitting or not), the others the sum's bit when it fits, else the sign's complement
+        res, ovf, fits, sign = Signal(signed(w)), Signal(), Signal(), total[-1]
         with m.Switch(ctl[5].w):
             for idx, width in enumerate(kp.WIDTHS):
                 with m.Case(idx):
                     top = total[width - 1:]
-                    fits = (top == 0) | (top == (1 << len(top)) - 1)
-                    hi, lo = (1 << (width - 1)) - 1, -(1 << (width - 1))
-                    m.d.comb += [ovf.eq(~fits), res.eq(Mux(fits, total[:width].as_signed(),
-                                                            Mux(total[-1], lo, hi)))]
+                    m.d.comb += fits.eq((top == 0) | (top == (1 << len(top)) - 1))
+        m.d.comb += ovf.eq(~fits)
+        for i in range(w):
+            high = [i >= width - 1 for width in kp.WIDTHS]
+            low_bit = Mux(fits, total[i], ~sign)
+            if not any(high):
+                m.d.comb += res[i].eq(low_bit)
+            else:
+                m.d.comb += res[i].eq(Mux(Array(Const(h, 1) for h in high)[ctl[5].w], sign, low_bit))
         return res, ovf
 
     def _write(self, m, ctl, res, ovf, st, wr, ctrl_is):
@@ -256,6 +273,20 @@ class KalmanDatapath(wiring.Component):
         ]
         with m.If(self.o.valid & self.o.ready):
             m.d.sync += [st.satf.eq(0), st.calf.eq(0)]
+
+
+def _mux_tree(sel, keys, value):
+    """value(keys[sel]) as a binary tree of 2:1 multiplexers on the bits of sel (maps to
+    fewer LUTs than a parallel case on xc2vp); subtrees with equal keys fold away."""
+    level = [(k,) for k in keys]
+    for i in range(len(sel)):
+        if len(level) == 1:
+            break
+        level = [a if a == b else (i, a, b) for a, b in zip(level[::2], level[1::2])]
+
+    def build(node):
+        return value(node[0]) if len(node) == 1 else Mux(sel[node[0]], build(node[2]), build(node[1]))
+    return build(level[0])
 
 
 class _State:

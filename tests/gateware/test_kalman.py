@@ -157,34 +157,72 @@ def test_dt_follows_rate_change_and_counter_gaps_bit_exact():
     assert counter_step(2, 32760) == 10 and counter_step(5, None) == 1
 
 
-def test_divider_matches_the_model_also_for_denominators_not_positive():
-    """A corrupted sample accepted by the framer (the stock frame has no check) can drive the
-    covariance negative, so the divider sees den <= 0 (found in a --kalman --faults board
-    run): it saturates as the model does, instead of dividing by the unsigned den."""
-    import random
-
-    from gateware.kalman import SerialDivider
-    from gateware.kalman_model import divide
-    from gateware.kalman_program import DIV_FRAC, MUL_W
-    rng, lim = random.Random(2), 1 << (MUL_W - 1)
-    cases = [(-1331164328, -1331164328), (17179869183, -4065336880), (5, 0), (-5, 0), (0, -1),
-             (0, 0), (-lim, -1), (lim - 1, -lim), (100, 1000), (-368418918, 1001990369)]
-    cases += [(rng.randrange(-lim, lim), rng.randrange(-lim, lim)) for _ in range(30)]
-    dut = SerialDivider(DIV_FRAC, MUL_W)
-    got = []
+@pytest.mark.parametrize("degenerate", [False, True])
+def test_sample_cycles_match_the_compiled_schedule(degenerate):
+    """The clocks from accepting a sample to idle (result taken at once) are the compiler's
+    static walk of the schedule, which the relay's fit check uses as its bound."""
+    raw = np.full((3, 6), 512) if degenerate else motion_counts(3, seed=5)
+    dut = KalmanDatapath()
+    busy = []
 
     async def tb(ctx):
-        for n, d in cases:
-            ctx.set(dut.num, n)
-            ctx.set(dut.den, d)
-            ctx.set(dut.start, 1)
-            await ctx.tick()
-            ctx.set(dut.start, 0)
-            await ctx.tick().until(dut.done)
-            got.append(ctx.get(dut.quotient))
+        ctx.set(dut.o.ready, 1)
+        for n, row in enumerate(raw.tolist()):
+            ctx.set(dut.i.valid, 1)
+            ctx.set(dut.i.payload, {"counter": n, "gap": False, **dict(zip(CHANNELS, row))})
+            await ctx.tick().until(dut.i.ready)
+            ctx.set(dut.i.valid, 0)
+            cycles = 0
+            while not ctx.get(dut.i.ready):
+                await ctx.tick()
+                cycles += 1
+            busy.append(cycles)
 
     sim = Simulator(dut)
     sim.add_clock(1e-6)
     sim.add_testbench(tb)
     sim.run()
-    assert got == [divide(n, d, DIV_FRAC) for n, d in cases]
+    assert busy == [dut.compiled.sample_cycles(degenerate)] * len(raw)
+    assert max(busy) <= dut.compiled.worst_sample_cycles() <= 200
+
+
+def test_divider_magnitude_and_sign_match_the_model():
+    """SerialDivider alone: |quotient| and its sign (applied by the MAC) equal the model's
+    divide, saturation and both signs included, in frac + 2 clocks after the start edge.
+    Denominators <= 0 saturate too: a corrupted sample accepted by the framer (the stock
+    frame has no check) can drive the covariance negative (found in a --kalman --faults
+    board run)."""
+    import random
+    from gateware.kalman import SerialDivider
+    from gateware.kalman_model import divide
+    from gateware.kalman_program import DIV_FRAC, MUL_W
+    dut = SerialDivider(DIV_FRAC, MUL_W)
+    rng, lim = random.Random(1), 1 << (MUL_W - 1)
+    cases = [(-5, 7), (5, 7), (-(1 << 33), 1 << 33), (0, 5), (7, 5), (-7, 5), (-(1 << 34), 3),
+             ((1 << 34) - 1, 1 << 33), (-1, (1 << 34) - 1)]
+    cases += [(rng.randrange(-lim, lim), rng.randrange(1, lim)) for _ in range(30)]
+    cases += [(-1331164328, -1331164328), (17179869183, -4065336880), (5, 0), (-5, 0), (0, -1),
+              (0, 0), (-lim, -1), (lim - 1, -lim), (-368418918, 1001990369)]
+    cases += [(rng.randrange(-lim, lim), rng.randrange(-lim, lim)) for _ in range(20)]
+    out = []
+
+    async def tb(ctx):
+        for n, d in cases:
+            ctx.set(dut.start, 1)
+            ctx.set(dut.num, n)
+            ctx.set(dut.den, d)
+            await ctx.tick()
+            ctx.set(dut.start, 0)
+            k = 0
+            while not ctx.get(dut.done):
+                await ctx.tick()
+                k += 1
+            q = ctx.get(dut.quotient)
+            out.append((-q if ctx.get(dut.negative) else q, k))
+
+    sim = Simulator(dut)
+    sim.add_clock(1e-6)
+    sim.add_testbench(tb)
+    sim.run()
+    assert [q for q, _ in out] == [divide(n, d, DIV_FRAC) for n, d in cases]
+    assert {k for _, k in out} == {DIV_FRAC + 2}

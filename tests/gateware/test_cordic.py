@@ -78,16 +78,11 @@ def test_pair_bit_exact_two_vectors_at_once():
     async def tb(ctx):
         ctx.set(dut.o.ready, 1)
         for pair in pairs:
-            for x, y in pair:                      # vector 0, then vector 1 starts the pass
-                ctx.set(dut.i.valid, 1)
-                ctx.set(dut.i.payload, {"x": x, "y": y})
-                await ctx.tick().until(dut.i.ready)
-            ctx.set(dut.i.valid, 0)
-            cycles = 0
-            while not ctx.get(dut.o.valid):
-                await ctx.tick()
-                cycles += 1
-            p = ctx.get(dut.o.payload)
+            (x0, y0), (x1, y1) = pair              # vector 0, then vector 1 starts the pass
+            ctx.set(dut.i.valid, 1)
+            ctx.set(dut.i.payload, {"x": x0, "y": y0})
+            await ctx.tick().until(dut.i.ready)
+            p, cycles = await transact(ctx, dut, {"x": x1, "y": y1})
             out.append(((p.magnitude0, p.angle0), (p.magnitude1, p.angle1), cycles))
             assert (p.raw0 + 4) >> 3 == p.magnitude0 and (p.raw1 + 4) >> 3 == p.magnitude1
             await ctx.tick()

@@ -6,7 +6,9 @@ the imu_relay gateware, which runs on one of these backends (default: the fastes
 
   verilator  the emitted Verilog Verilated into a shared library (sim/verilator_board.cpp)
              that Python steps from one IMU-line window or imu_tx event to the next; real
-             100 MHz clock by default; pc_tx is decoded in C++ and handed over as bytes.
+             100 MHz clock by default; pc_tx is decoded in C++ and handed over as bytes;
+             clock cycles in which nothing but the UARTs' bit clocks move are counted, not
+             evaluated (exactly: the same bytes at the same times).
   icarus     cocotb 2 on Icarus Verilog, the emitted Verilog, real 100 MHz clock by default.
   amaranth   Amaranth's Python simulator. It runs some 10^4-10^5 clock cycles a second, so by
              default the relay's clock is scaled down to 16 x the baud (1.8432 MHz at
@@ -190,8 +192,11 @@ def report_lines(s, imu="model"):
            + (f" (saturated: {', '.join(s['status_saturated'])})" if s["status_saturated"]
               else ""))
     if s.get("model_cpu_s") is not None:
+        skip = (f"; {s['model_cycles_evaluated']:,} clock edges evaluated, "
+                f"{s['model_cycles_skipped']:,} skipped (nothing but bit clocks moving)"
+                if s.get("model_cycles_evaluated") is not None else "")
         yield (f"  CPU: {s['loop_cpu_s']:.2f} s in the loop, {s['model_cpu_s']:.2f} s of it in "
-               f"the Verilated model")
+               f"the Verilated model{skip}")
     yield (f"  {s['sim_cycles']} cycles in {s['wall_s']:.2f} s wall "
            f"({s['cycles_per_s']:,} cycles/s), {s['wakeups']} testbench wake-ups")
 

@@ -20,8 +20,8 @@ suited to MEMS units such as BROAD's), program "gkf-atomic" with host.attitude.n
 for the Atomic IMU at 1.5 g (drifting analog gyros: the accelerometer trusted within 0.1 s).
 
 Formats (LSB): quaternion, rotation matrix, level-frame acceleration and low-pass states
-2^-30; body accelerations 2^-19 g; rates and biases 2^-30 rad/s; tilt errors and half-angle
-increments 2^-32 rad; covariance 2^-37 (rad, rad/s mixed); gains 2^-30; G 2^-38 s;
+2^-30 (the low-pass's output and states 2^-LF); body accelerations 2^-19 g; rates and biases 2^-30 rad/s; tilt errors and half-angle
+increments 2^-32 rad; covariance 2^-37 (rad, rad/s mixed; the bias block 2^-37..2^-44, bias_block_frac); gains 2^-30; G 2^-38 s;
 low-pass coefficients 2^-32; CORDIC inputs 2^-19 (accelerations) / 2^-22 (gravity).
 """
 import math
@@ -35,7 +35,8 @@ from .kalman_program import (CORDIC_GAIN, DT_MANT, Abs, Cal, Const, Conv, Cordic
                              Output, Program, RateConst, Reg, Scale, Step, UnlessDegen, _cal_reset)
 
 __all__ = ["gkf_program", "GKF", "GKF_ATOMIC", "GKF_MEMS_PARAMS", "GKF_ATOMIC_PARAMS",
-           "GKF_PROGRAM_PARAMS", "GKF_TILT0", "GKF_BIAS0", "GKF_ACC_MAG_GAIN", "butterworth"]
+           "GKF_PROGRAM_PARAMS", "GKF_TILT0", "GKF_BIAS0", "GKF_ACC_MAG_GAIN", "butterworth",
+           "bias_block_frac"]
 
 # gateware may not import host: tests/gateware/test_kalman_gkf.py holds both tables to it.
 # host.attitude.GKF_PARAMS (the host's default, every rate)
@@ -51,7 +52,13 @@ GKF_ATOMIC_PARAMS = {
 GKF_TILT0, GKF_BIAS0, GKF_ACC_MAG_GAIN = 0.1, 0.01, 5.0     # host GKF_PARAMS
 
 QF, AF, WF, TF, PF, KF, GF, CF, OF = 30, 19, 30, 32, 37, 30, 38, 32, 22
+# the low-pass's output and states: ~1e-9 of rounding per op at 2^-30 g reaches the output
+# amplified by 1 / (1 + a1 + a2) ~ 4e5 (poles near 1: tau 3 s at 300 Hz), ~0.02 deg of tilt
+# at rest; each bit more halves it. 2^-32: +-4 g per level-frame axis, of a 3 s average.
+LF = 32
 QX = 12                         # extra fraction bits of the process-noise accumulators
+BX_MAX = 7                      # extra fraction bits of the bias block of P, at most
+BIAS_HORIZON_S = 3600.0         # the bias block's format holds its growth this long unobserved
 N_STATES = 5
 
 
@@ -62,6 +69,18 @@ def butterworth(tau, rate_hz):
     nrm = 1.0 / (1.0 + math.sqrt(2.0) * kk + kk * kk)
     b0 = kk * kk * nrm
     return b0, 2 * b0, 2.0 * (kk * kk - 1.0) * nrm, (1.0 - math.sqrt(2.0) * kk + kk * kk) * nrm
+
+
+def bias_block_frac(params, bias0=GKF_BIAS0):
+    """The fraction bits of P's bias block (the rest of P is 2^-PF): up to BX_MAX more than
+    PF, while bias0^2 plus BIAS_HORIZON_S of unobserved bias walk (the yaw bias at rest) fits
+    a word. Its steady state is ~1e4 LSB at 2^-37 with the MEMS table, where it is the balance
+    of ~1 LSB process noise and ~1 LSB update decrements per frame: rounded at 2^-37 it
+    drifts, and the tilt with it (0.44 deg RMS on BROAD trial 07 in float with only that
+    rounding; 2^-42: 0.002 deg)."""
+    walk = max(p["bias_walk"] for p in params.values()) ** 2
+    top = bias0 ** 2 + walk * BIAS_HORIZON_S
+    return max(f for f in range(PF, PF + BX_MAX + 1) if top * 2 ** f < 2 ** 34)
 
 
 def _pname(i, k):
@@ -118,6 +137,8 @@ def gkf_program(params=None, name="gkf", tilt0=GKF_TILT0, bias0=GKF_BIAS0,
     """The gkf program with `params` (per rate: gyro_noise, bias_walk, acc_noise, acc_tau;
     default GKF_MEMS_PARAMS); `name` one of protocol.attitude.PROGRAMS (its status bits)."""
     params = GKF_MEMS_PARAMS if params is None else params
+    bf = bias_block_frac(params, bias0)
+    pf = lambda i, k: bf if min(i, k) >= 2 else PF    # noqa: E731 (an entry's fraction bits)
     R, one, zero = Reg, Const(1), Const(0)
     per_rate = lambda f: RateConst(tuple(f(params[hz], hz) for hz in RATES_HZ))  # noqa: E731
     bw = {hz: butterworth(params[hz]["acc_tau"], hz) for hz in RATES_HZ}
@@ -128,7 +149,7 @@ def gkf_program(params=None, name="gkf", tilt0=GKF_TILT0, bias0=GKF_BIAS0,
     # process noise per frame period with QX extra fraction bits: P (2^-37) cannot hold a
     # bias_walk^2 dt of ~1 LSB, so its increments are sigma-delta accumulated (below)
     qg = per_rate(lambda p, hz: round(p["gyro_noise"] ** 2 / hz * 2 ** (PF + QX)))
-    qb = per_rate(lambda p, hz: round(p["bias_walk"] ** 2 / hz * 2 ** (PF + QX)))
+    qb = per_rate(lambda p, hz: round(p["bias_walk"] ** 2 / hz * 2 ** (bf + QX)))
     r_min = {hz: params[hz]["acc_noise"] ** 2 * hz * 2 ** PF for hz in RATES_HZ}
     r0 = per_rate(lambda p, hz: round(r_min[hz]))
     # the gains' divisor: 2^NK <= every R, so NK / S < 1 fits the divider's quotient
@@ -243,7 +264,7 @@ def gkf_program(params=None, name="gkf", tilt0=GKF_TILT0, bias0=GKF_BIAS0,
     for i in range(2):                          # H = G C (C: the bias block)
         for k in range(3):
             cov += [mac(f"hc{i}{k}", G[i][l], _pname(2 + l, 2 + k), zero if l == 0 else f"hc{i}{k}",
-                        GF) for l in range(3)]
+                        GF + bf - PF) for l in range(3)]
     for i in range(2):
         for k in range(3):                      # E = B + H / 2, B += H
             cov += [mac(f"e{i}{k}", f"hc{i}{k}", one, _pname(i, 2 + k), 1),
@@ -265,17 +286,17 @@ def gkf_program(params=None, name="gkf", tilt0=GKF_TILT0, bias0=GKF_BIAS0,
     for i in range(3):                          # level-frame acceleration, 2^-30 g
         meas += [mac(f"m{i}", f"r{i}{k}", f"a{k}", zero if k == 0 else f"m{i}", AF)
                  for k in range(3)]
-    lp_init = [*(op for i in range(3) for op in (mac(f"s1{i}", f"m{i}", init_s1, zero, CF),
-                                                   mac(f"s2{i}", f"m{i}", init_s2, zero, CF))),
+    lp_init = [*(op for i in range(3) for op in (mac(f"s1{i}", f"m{i}", init_s1, zero, CF + QF - LF),
+                                                   mac(f"s2{i}", f"m{i}", init_s2, zero, CF + QF - LF))),
                mac("lpi", one, one)]
     meas += [mac(DEGEN, "lpi", Const(-1)), UnlessDegen(tuple(lp_init))]
     for i in range(3):                          # Butterworth, DF-II transposed
-        meas += [mac(f"y{i}", f"m{i}", fb0, f"s1{i}", CF),
-                 mac(f"s1{i}", f"m{i}", fb1, f"s2{i}", CF),
+        meas += [mac(f"y{i}", f"m{i}", fb0, f"s1{i}", CF + QF - LF),
+                 mac(f"s1{i}", f"m{i}", fb1, f"s2{i}", CF + QF - LF),
                  mac(f"s1{i}", f"y{i}", fa1, f"s1{i}", CF, sub=True),
-                 mac(f"s2{i}", f"m{i}", fb0, zero, CF),
+                 mac(f"s2{i}", f"m{i}", fb0, zero, CF + QF - LF),
                  mac(f"s2{i}", f"y{i}", fa2, f"s2{i}", CF, sub=True),
-                 mac(f"yc{i}", f"y{i}", one, zero, QF - AF, 24)]
+                 mac(f"yc{i}", f"y{i}", one, zero, LF - AF, 24)]
     meas += [CordicStart(Abs(R("yc2")), R("yc0"), Abs(R("yc2")), R("yc0")),   # |(yz, yx)|
              mac("kyc1", Const(kc), "yc1", zero, 32),
              mac("kx", Const(k2c), "yc0", zero, 31), mac("ky", Const(k2c), "yc1", zero, 31),
@@ -309,7 +330,7 @@ def gkf_program(params=None, name="gkf", tilt0=GKF_TILT0, bias0=GKF_BIAS0,
         pairs = [(i, k) for i in range(N_STATES) for k in range(i, N_STATES)]
         rest = [(i, k) for i, k in pairs if j not in (i, k)]
         row = [(i, k) for i, k in pairs if j in (i, k)]
-        ops += [mac(_pname(i, k), f"k{i}", _pname(j, k), _pname(i, k), KF, sub=True)
+        ops += [mac(_pname(i, k), f"k{i}", _pname(j, k), _pname(i, k), KF + PF - pf(i, k), sub=True)
                 for i, k in rest]
         ops += [mac(_pname(i, k), f"k{j}", _pname(i, k), _pname(i, k), KF, sub=True)
                 for i, k in row]
@@ -351,7 +372,7 @@ def gkf_program(params=None, name="gkf", tilt0=GKF_TILT0, bias0=GKF_BIAS0,
 
     sample = (*front, *start, *predict_q, *rot, *cov,
               mac(DEGEN, "thr", one, "ma", 0, sub=True), UnlessDegen(tuple(update)), *out)
-    p_init = [mac(_pname(i, k), Const(round((tilt0 if i < 2 else bias0) ** 2 * 2 ** PF)
+    p_init = [mac(_pname(i, k), Const(round((tilt0 if i < 2 else bias0) ** 2 * 2 ** pf(i, k))
                                       if i == k else 0), one)
               for i in range(N_STATES) for k in range(i, N_STATES)]
     reset = (*_cal_reset(), mac("qw", Const(1 << QF), one), *(mac(n, zero, zero) for n in

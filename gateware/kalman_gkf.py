@@ -21,7 +21,8 @@ for the Atomic IMU at 1.5 g (drifting analog gyros: the accelerometer trusted wi
 
 Formats (LSB): quaternion, rotation matrix, level-frame acceleration and low-pass states
 2^-30 (the low-pass's output and states 2^-LF); body accelerations 2^-19 g; rates and biases 2^-30 rad/s; tilt errors and half-angle
-increments 2^-32 rad; covariance 2^-37 (rad, rad/s mixed; the bias block 2^-37..2^-44, bias_block_frac); gains 2^-30; G 2^-38 s;
+increments 2^-32 rad; covariance 2^-39 (rad, rad/s mixed; the bias block 2^-37..2^-46, bias_block_frac), r and
+s 2^-37; gains 2^-30; G 2^-38 s;
 low-pass coefficients 2^-32; CORDIC inputs 2^-19 (accelerations) / 2^-22 (gravity).
 """
 import math
@@ -51,7 +52,10 @@ GKF_ATOMIC_PARAMS = {
 }
 GKF_TILT0, GKF_BIAS0, GKF_ACC_MAG_GAIN = 0.1, 0.01, 5.0     # host GKF_PARAMS
 
-QF, AF, WF, TF, PF, KF, GF, CF, OF = 30, 19, 30, 32, 37, 30, 38, 32, 22
+QF, AF, WF, TF, PF, KF, GF, CF, OF = 30, 19, 30, 32, 39, 30, 38, 32, 22
+# the measurement noise r and the innovation variance s = P_jj + r: coarser than P, so that r
+# (up to (1 + gain | |a|/g - 1 |)^2 acc_noise^2 rate) saturates no earlier than before
+RF = 37
 # the low-pass's output and states: ~1e-9 of rounding per op at 2^-30 g reaches the output
 # amplified by 1 / (1 + a1 + a2) ~ 4e5 (poles near 1: tau 3 s at 300 Hz), ~0.02 deg of tilt
 # at rest; each bit more halves it. 2^-32: +-4 g per level-frame axis, of a 3 s average.
@@ -72,15 +76,15 @@ def butterworth(tau, rate_hz):
 
 
 def bias_block_frac(params, bias0=GKF_BIAS0):
-    """The fraction bits of P's bias block (the rest of P is 2^-PF): up to BX_MAX more than
-    PF, while bias0^2 plus BIAS_HORIZON_S of unobserved bias walk (the yaw bias at rest) fits
+    """The fraction bits of P's bias block (the rest of P is 2^-PF): 2^-RF up to BX_MAX more
+    than PF, the finest while bias0^2 plus BIAS_HORIZON_S of unobserved bias walk (the yaw bias at rest) fits
     a word. Its steady state is ~1e4 LSB at 2^-37 with the MEMS table, where it is the balance
     of ~1 LSB process noise and ~1 LSB update decrements per frame: rounded at 2^-37 it
     drifts, and the tilt with it (0.44 deg RMS on BROAD trial 07 in float with only that
     rounding; 2^-42: 0.002 deg)."""
     walk = max(p["bias_walk"] for p in params.values()) ** 2
     top = bias0 ** 2 + walk * BIAS_HORIZON_S
-    return max(f for f in range(PF, PF + BX_MAX + 1) if top * 2 ** f < 2 ** 34)
+    return max((f for f in range(RF, PF + BX_MAX + 1) if top * 2 ** f < 2 ** 34), default=RF)
 
 
 def _pname(i, k):
@@ -150,7 +154,7 @@ def gkf_program(params=None, name="gkf", tilt0=GKF_TILT0, bias0=GKF_BIAS0,
     # bias_walk^2 dt of ~1 LSB, so its increments are sigma-delta accumulated (below)
     qg = per_rate(lambda p, hz: round(p["gyro_noise"] ** 2 / hz * 2 ** (PF + QX)))
     qb = per_rate(lambda p, hz: round(p["bias_walk"] ** 2 / hz * 2 ** (bf + QX)))
-    r_min = {hz: params[hz]["acc_noise"] ** 2 * hz * 2 ** PF for hz in RATES_HZ}
+    r_min = {hz: params[hz]["acc_noise"] ** 2 * hz * 2 ** RF for hz in RATES_HZ}
     r0 = per_rate(lambda p, hz: round(r_min[hz]))
     # the gains' divisor: 2^NK <= every R, so NK / S < 1 fits the divider's quotient
     nk = math.floor(math.log2(min(r_min.values())))
@@ -316,9 +320,9 @@ def gkf_program(params=None, name="gkf", tilt0=GKF_TILT0, bias0=GKF_BIAS0,
 
     def scalar_update(j, first):
         """x += K (innov - x_j), P -= K P_j. (first: x = 0 before; else innov = -mx - x_1.)"""
-        ops = [mac("s", _pname(j, j), one, "r"), DivStart(Const(1 << nk), R("s")), DivWait(),
+        ops = [mac("s", _pname(j, j), one, "r", PF - RF), DivStart(Const(1 << nk), R("s")), DivWait(),
                mac("inv", DivOut(), one)]
-        ops += [mac(f"k{i}", _pname(i, j), "inv", zero, nk + PF + 34 - PF - KF)
+        ops += [mac(f"k{i}", _pname(i, j), "inv", zero, nk + 34 + PF - RF - KF)
                 for i in range(N_STATES)]
         xf = [TF, TF, WF, WF, WF]
         if first:

@@ -19,11 +19,11 @@ with the host's GKF_PARAMS (what host.attitude.GkfTilt(rate) runs: the streaming
 suited to MEMS units such as BROAD's), program "gkf-atomic" with host.attitude.noise's figures
 for the Atomic IMU at 1.5 g (drifting analog gyros: the accelerometer trusted within 0.1 s).
 
-Formats (LSB): quaternion, rotation matrix, level-frame acceleration and low-pass states
-2^-30 (the low-pass's output and states 2^-LF); body accelerations 2^-19 g; rates and biases 2^-30 rad/s; tilt errors and half-angle
-increments 2^-32 rad; covariance 2^-39 (rad, rad/s mixed; the bias block 2^-37..2^-46, bias_block_frac), r and
-s 2^-37; gains 2^-30; G 2^-38 s;
-low-pass coefficients 2^-32; CORDIC inputs 2^-19 (accelerations) / 2^-22 (gravity).
+Formats (LSB): quaternion, rotation matrix, level-frame acceleration 2^-30; the low-pass's
+output and states 2^-32 (LF); body accelerations 2^-19 g; rates and biases 2^-30 rad/s; tilt
+errors and half-angle increments 2^-32 rad; covariance 2^-39 (PF; rad, rad/s mixed), its bias
+block 2^-37..2^-46 (bias_block_frac); r and s 2^-37 (RF); gains 2^-30; G 2^-38 s; low-pass
+coefficients 2^-32; CORDIC inputs 2^-19 (accelerations) / 2^-22 (gravity).
 """
 import math
 
@@ -76,15 +76,16 @@ def butterworth(tau, rate_hz):
 
 
 def bias_block_frac(params, bias0=GKF_BIAS0):
-    """The fraction bits of P's bias block (the rest of P is 2^-PF): 2^-RF up to BX_MAX more
-    than PF, the finest while bias0^2 plus BIAS_HORIZON_S of unobserved bias walk (the yaw bias at rest) fits
-    a word. Its steady state is ~1e4 LSB at 2^-37 with the MEMS table, where it is the balance
-    of ~1 LSB process noise and ~1 LSB update decrements per frame: rounded at 2^-37 it
-    drifts, and the tilt with it (0.44 deg RMS on BROAD trial 07 in float with only that
-    rounding; 2^-42: 0.002 deg)."""
+    """The fraction bits of P's bias block (the rest of P is 2^-PF): from RF up to BX_MAX more
+    than PF, the finest where bias0^2 plus BIAS_HORIZON_S of unobserved bias walk (the yaw
+    bias at rest) fits a word. With the MEMS table the bias variances settle near 1e4 LSB at
+    2^-37, the balance of ~1 LSB of process noise and ~1 LSB of update per frame: rounded
+    there the balance, and the tilt with it, drifts (0.44 deg RMS on BROAD trial 07 in float
+    with only that rounding; 2^-42: 0.002 deg)."""
     walk = max(p["bias_walk"] for p in params.values()) ** 2
     top = bias0 ** 2 + walk * BIAS_HORIZON_S
-    return max((f for f in range(RF, PF + BX_MAX + 1) if top * 2 ** f < 2 ** 34), default=RF)
+    return max((f for f in range(RF, PF + BX_MAX + 1) if top * 2 ** f < 2 ** 34),
+               default=RF)
 
 
 def _pname(i, k):
@@ -290,15 +291,16 @@ def gkf_program(params=None, name="gkf", tilt0=GKF_TILT0, bias0=GKF_BIAS0,
     for i in range(3):                          # level-frame acceleration, 2^-30 g
         meas += [mac(f"m{i}", f"r{i}{k}", f"a{k}", zero if k == 0 else f"m{i}", AF)
                  for k in range(3)]
-    lp_init = [*(op for i in range(3) for op in (mac(f"s1{i}", f"m{i}", init_s1, zero, CF + QF - LF),
-                                                   mac(f"s2{i}", f"m{i}", init_s2, zero, CF + QF - LF))),
+    msh = CF + QF - LF                          # m (2^-30) x coefficient -> 2^-LF
+    lp_init = [*(op for i in range(3) for op in (mac(f"s1{i}", f"m{i}", init_s1, zero, msh),
+                                                   mac(f"s2{i}", f"m{i}", init_s2, zero, msh))),
                mac("lpi", one, one)]
     meas += [mac(DEGEN, "lpi", Const(-1)), UnlessDegen(tuple(lp_init))]
     for i in range(3):                          # Butterworth, DF-II transposed
-        meas += [mac(f"y{i}", f"m{i}", fb0, f"s1{i}", CF + QF - LF),
-                 mac(f"s1{i}", f"m{i}", fb1, f"s2{i}", CF + QF - LF),
+        meas += [mac(f"y{i}", f"m{i}", fb0, f"s1{i}", msh),
+                 mac(f"s1{i}", f"m{i}", fb1, f"s2{i}", msh),
                  mac(f"s1{i}", f"y{i}", fa1, f"s1{i}", CF, sub=True),
-                 mac(f"s2{i}", f"m{i}", fb0, zero, CF + QF - LF),
+                 mac(f"s2{i}", f"m{i}", fb0, zero, msh),
                  mac(f"s2{i}", f"y{i}", fa2, f"s2{i}", CF, sub=True),
                  mac(f"yc{i}", f"y{i}", one, zero, LF - AF, 24)]
     meas += [CordicStart(Abs(R("yc2")), R("yc0"), Abs(R("yc2")), R("yc0")),   # |(yz, yx)|
@@ -320,8 +322,8 @@ def gkf_program(params=None, name="gkf", tilt0=GKF_TILT0, bias0=GKF_BIAS0,
 
     def scalar_update(j, first):
         """x += K (innov - x_j), P -= K P_j. (first: x = 0 before; else innov = -mx - x_1.)"""
-        ops = [mac("s", _pname(j, j), one, "r", PF - RF), DivStart(Const(1 << nk), R("s")), DivWait(),
-               mac("inv", DivOut(), one)]
+        ops = [mac("s", _pname(j, j), one, "r", PF - RF), DivStart(Const(1 << nk), R("s")),
+               DivWait(), mac("inv", DivOut(), one)]
         ops += [mac(f"k{i}", _pname(i, j), "inv", zero, nk + 34 + PF - RF - KF)
                 for i in range(N_STATES)]
         xf = [TF, TF, WF, WF, WF]

@@ -76,8 +76,9 @@ def test_parameters_are_the_hosts():
 
 
 def test_both_parameter_tables_run_the_same_schedule():
-    """gkf and gkf-atomic differ only in constants: same microcode timing (so one latency
-    measurement and one cycle bound hold for both), different status bits."""
+    """gkf and gkf-atomic differ only in constants and P's formats (a few product shifts): same
+    microcode timing (so one latency measurement and one cycle bound hold for both), different
+    status bits."""
     a, b = compile_program(GKF), compile_program(GKF_ATOMIC)
     timing = lambda c: [tuple(f.get(k, 0) for k in ("issue", "ctrl", "target", "cin", "dstart"))  # noqa: E731
                         for f in c.code]

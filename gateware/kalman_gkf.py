@@ -58,7 +58,9 @@ QF, AF, WF, TF, PF, KF, GF, CF, OF = 30, 19, 30, 32, 39, 30, 38, 32, 22
 RF = 37
 # the low-pass's output and states: ~1e-9 of rounding per op at 2^-30 g reaches the output
 # amplified by 1 / (1 + a1 + a2) ~ 4e5 (poles near 1: tau 3 s at 300 Hz), ~0.02 deg of tilt
-# at rest; each bit more halves it. 2^-32: +-4 g per level-frame axis, of a 3 s average.
+# at rest; each bit more halves it. 2^-32: +-4 g per level-frame axis of the low-passed
+# acceleration (tau 3 s with gkf; 0.1 s with gkf-atomic, where a 50 ms 6 g shock peaks near
+# 3.4 g); beyond, the states saturate and STATUS_SATURATED is set.
 LF = 32
 QX = 12                         # extra fraction bits of the process-noise accumulators
 BX_MAX = 7                      # extra fraction bits of the bias block of P, at most

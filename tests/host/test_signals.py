@@ -36,7 +36,7 @@ class Proc:
     def __init__(self, *args):
         self.p = subprocess.Popen([sys.executable, "-m", "host", *map(str, args)], cwd=ROOT,
                                   stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                                  env={**os.environ, "HOST_DEBUG": ""})
+                                  env={**os.environ, "HOST_DEBUG": "", "PYTHONFAULTHANDLER": "1"})
         self.lines, self.first = [], threading.Event()
         self._t = threading.Thread(target=self._read, daemon=True)
         self._t.start()
@@ -69,6 +69,12 @@ class Proc:
     def finish(self, timeout=30):
         try:
             self.p.wait(timeout)
+        except subprocess.TimeoutExpired:
+            # a hang: SIGABRT makes faulthandler print every thread's stack on stderr
+            self.p.send_signal(signal.SIGABRT)
+            self.p.wait(10)
+            self._t.join(5)
+            raise AssertionError(f"no exit within {timeout} s:\n{''.join(self.lines)}")
         finally:
             if self.p.poll() is None:
                 self.p.kill()

@@ -303,9 +303,13 @@ def markdown(trials, n, err, rt, cpu, jit, stream_rate, command):
     return "\n".join(lines) + "\n"
 
 
-def write_section(text, path=REPO / "docs" / "BENCHMARKS.md"):
+def write_section(text, section=SECTION, path=REPO / "docs" / "BENCHMARKS.md"):
+    """Replace the body of BENCHMARKS.md's `section` (up to the next "## "), appending the
+    section when it is not there yet."""
     doc = path.read_text()
-    start = doc.index(SECTION) + len(SECTION)
+    if section not in doc:
+        doc = doc.rstrip("\n") + "\n\n" + section + "\n"
+    start = doc.index(section) + len(section)
     nxt = doc.find("\n## ", start)
     end = len(doc) if nxt < 0 else nxt + 1
     rest = "\n" + doc[end:] if nxt >= 0 else ""

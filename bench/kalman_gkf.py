@@ -28,7 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
-from bench.broad import ATTRIBUTION, default_data_dir, load
+from bench.broad import ATTRIBUTION, default_data_dir, load, write_section
 from gateware.kalman_gkf import GKF, GKF_ATOMIC, GKF_PROGRAM_PARAMS
 from gateware.kalman_model import KalmanModel
 from gateware.kalman_program import SEED
@@ -39,7 +39,6 @@ from sim.broad_counts import broad_counts
 from sim.gkf_reference import counts_to_si, gkf_float
 from sim.kalman_reference import float_reference
 
-REPO = Path(__file__).resolve().parent.parent
 SECTION = "## Datapath programs on BROAD in counts"
 
 
@@ -166,17 +165,6 @@ def markdown(bcols, info, scols, command, sim_seconds):
     return "\n".join(lines) + "\n"
 
 
-def write_section(text, path=REPO / "docs" / "BENCHMARKS.md"):
-    doc = path.read_text()
-    if SECTION not in doc:
-        doc = doc.rstrip("\n") + "\n\n" + SECTION + "\n"
-    start = doc.index(SECTION) + len(SECTION)
-    nxt = doc.find("\n## ", start)
-    end = len(doc) if nxt < 0 else nxt + 1
-    rest = "\n" + doc[end:] if nxt >= 0 else ""
-    path.write_text(doc[:start] + "\n" + text + rest)
-
-
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--data", type=Path, default=default_data_dir())
@@ -197,7 +185,7 @@ def main(argv=None):
     text = markdown(bcols, info, scols, cmd, a.sim_seconds)
     print(text)
     if a.write:
-        write_section(text)
+        write_section(text, SECTION)
     return 0
 
 

@@ -108,6 +108,32 @@ def _interpreter_start_up(err):
             and not any(f.startswith(ROOT) for f in frames))
 
 
+class PtyFeeder:
+    """A raw pseudo-terminal whose master a thread fills with `stream` in 64-byte chunks
+    (~100 kB/s, as a fast link would) until `stop` is set; `written` counts what went in."""
+
+    def __init__(self, stream):
+        self.master, self.slave = os.openpty()
+        tty.setraw(self.slave)
+        os.set_blocking(self.master, False)
+        self.stream, self.written, self.stop = stream, 0, threading.Event()
+        self.thread = threading.Thread(target=self._write)
+
+    def _write(self):
+        while not self.stop.is_set() and self.written < len(self.stream):
+            try:
+                self.written += os.write(self.master,
+                                         self.stream[self.written:self.written + 64])
+            except BlockingIOError:
+                pass
+            time.sleep(0.0005)
+
+    def close(self):
+        self.stop.set()
+        os.close(self.master)
+        os.close(self.slave)
+
+
 def _plan(seed, n_signals_max=2):
     rng = random.Random(seed)
     first = rng.choice(["INT", "TERM"])
@@ -118,39 +144,24 @@ def _plan(seed, n_signals_max=2):
 @pytest.mark.parametrize("seed", [1, 2, 3, 4])
 def test_record_port_signals_at_random_points(tmp_path, seed):
     rng, first, second, gap = _plan(seed)
-    master, slave = os.openpty()
-    tty.setraw(slave)
-    os.set_blocking(master, False)
-    stream = b"".join(encode_frame(i % 32768, [(i * 7 + k) % 1024 for k in range(6)])
-                      for i in range(40000)) + b"\x00\x41"
+    pty = PtyFeeder(b"".join(encode_frame(i % 32768, [(i * 7 + k) % 1024 for k in range(6)])
+                             for i in range(40000)) + b"\x00\x41")
     out = tmp_path / "rec.bin"
-    proc = Proc("record", "--port", os.ttyname(slave), "-o", out)
-    stop, written = threading.Event(), [0]
-
-    def writer():                   # ~100 kB/s in small chunks, as a fast link would
-        while not stop.is_set() and written[0] < len(stream):
-            try:
-                written[0] += os.write(master, stream[written[0]:written[0] + 64])
-            except BlockingIOError:
-                pass
-            time.sleep(0.0005)
+    proc = Proc("record", "--port", os.ttyname(pty.slave), "-o", out)
     try:
         proc.wait_for(r"\d+ B")     # the first progress line: the read loop runs
-        th = threading.Thread(target=writer)
-        th.start()
+        pty.thread.start()
         time.sleep(rng.uniform(0.05, 0.8))
-        stop.set()
-        th.join()
+        pty.stop.set()
+        pty.thread.join()
         proc.signal(first, second, gap)
         rc, err = proc.finish()
     finally:
-        stop.set()
-        os.close(master)
-        os.close(slave)
+        pty.close()
     where = f"seed {seed}: {first}+{second} {gap}s: rc {rc}\n{err}"
     assert rc == 0 and "Traceback" not in err, where
-    raw, meta, dec = assert_complete_log(out, sent=stream[:written[0]])
-    assert written[0] > 0 and meta["bytes"] == len(raw) and "stopped" in meta, where
+    raw, meta, dec = assert_complete_log(out, sent=pty.stream[:pty.written])
+    assert pty.written > 0 and meta["bytes"] == len(raw) and "stopped" in meta, where
 
 
 @pytest.mark.parametrize("seed", [5, 6])
@@ -250,22 +261,10 @@ def assert_complete_log_view(path):
 @pytest.mark.parametrize("seed", [11])
 def test_view_on_a_serial_port_records_every_byte_until_the_stop(tmp_path, seed):
     rng, first, second, gap = _plan(seed)
-    master, slave = os.openpty()
-    tty.setraw(slave)
-    os.set_blocking(master, False)
-    stream = b"".join(encode_frame(i % 32768, [(i * 5 + k) % 1024 for k in range(6)])
-                      for i in range(20000))
-    stop, written = threading.Event(), [0]
-
-    def writer():
-        while not stop.is_set() and written[0] < len(stream):
-            try:
-                written[0] += os.write(master, stream[written[0]:written[0] + 64])
-            except BlockingIOError:
-                pass
-            time.sleep(0.0005)
-    proc = Proc("view", "--port", os.ttyname(slave), "--http-port", "0", "--log-dir", tmp_path)
-    th = threading.Thread(target=writer)
+    pty = PtyFeeder(b"".join(encode_frame(i % 32768, [(i * 5 + k) % 1024 for k in range(6)])
+                             for i in range(20000)))
+    proc = Proc("view", "--port", os.ttyname(pty.slave), "--http-port", "0", "--log-dir",
+                tmp_path)
 
     async def session(port):
         import aiohttp
@@ -276,10 +275,10 @@ def test_view_on_a_serial_port_records_every_byte_until_the_stop(tmp_path, seed)
                     m = await asyncio.wait_for(ws.receive(), 10)
                     if m.type == aiohttp.WSMsgType.TEXT and "recording to" in m.data:
                         break
-                th.start()
+                pty.thread.start()
                 await asyncio.sleep(rng.uniform(0.3, 1.0))
-                stop.set()
-                th.join()
+                pty.stop.set()
+                pty.thread.join()
                 t_sig = time.monotonic()
                 proc.signal(first, second, gap)
                 while True:
@@ -292,10 +291,8 @@ def test_view_on_a_serial_port_records_every_byte_until_the_stop(tmp_path, seed)
         closed = asyncio.run(session(port))
         rc, err = proc.finish(timeout=20)
     finally:
-        stop.set()
-        os.close(master)
-        os.close(slave)
+        pty.close()
     where = f"seed {seed}: {first}+{second} {gap}s: rc {rc}\n{err}"
     assert rc == 0 and "Traceback" not in err and closed < 1.0, where
     raw, meta, dec = assert_complete_log_view(tmp_path / "p.bin")
-    assert raw == stream[:written[0]] and meta["bytes"] == len(raw) and "stopped" in meta, where
+    assert raw == pty.stream[:pty.written] and meta["bytes"] == len(raw) and "stopped" in meta, where

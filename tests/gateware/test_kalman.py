@@ -12,37 +12,14 @@ from protocol.attitude import (STATUS_GAP, STATUS_PITCH_DEGENERATE, STATUS_ROLL_
 from protocol.calibration import REG
 
 from .kalman_vectors import motion_counts, random_counts
-from .stream_helpers import transact
+from .stream_helpers import feed_datapath, transact
 
 
 def run_dut(raw, rate_index=3, sensitivity_index=0, writes=None, gaps=None):
     """Feed the rows of raw; `writes` maps a row index to [(addr, value)] written before it.
     Returns (results, latencies in cycles from the input transfer to the output valid)."""
-    dut = KalmanDatapath()
-    results, lat = [], []
-    writes = writes or {}
-
-    async def tb(ctx):
-        ctx.set(dut.rate, rate_index)
-        ctx.set(dut.sensitivity, sensitivity_index)
-        ctx.set(dut.o.ready, 1)
-        for n, row in enumerate(raw.tolist()):
-            for addr, value in writes.get(n, ()):
-                ctx.set(dut.calib.valid, 1)
-                ctx.set(dut.calib.payload, {"addr": addr, "value": value})
-                await ctx.tick().until(dut.calib.ready)
-                ctx.set(dut.calib.valid, 0)
-            p, cycles = await transact(ctx, dut, {"counter": n & 0x7FFF, "gap": bool(gaps and gaps[n]),
-                                                  **dict(zip(CHANNELS, row))})
-            results.append((p.counter, p.pitch, p.roll, p.pitch_bias, p.roll_bias, p.status))
-            lat.append(cycles)
-            await ctx.tick()
-
-    sim = Simulator(dut)
-    sim.add_clock(1e-6)
-    sim.add_testbench(tb)
-    sim.run()
-    return results, lat
+    return feed_datapath(KalmanDatapath(), raw, rates=rate_index, sens=sensitivity_index,
+                         writes=writes, gaps=gaps)
 
 
 def run_model(raw, rate_index=3, sensitivity_index=0, writes=None, gaps=None):
@@ -117,23 +94,8 @@ def test_rates_table():
 def run_schedule(raw, counters, rates, sens=0):
     """Gateware and model with the rate index `rates[n]` and counter `counters[n]` in force
     for sample n (a configuration change between two samples, dropped frames)."""
-    dut = KalmanDatapath()
-    hw = []
-
-    async def tb(ctx):
-        ctx.set(dut.sensitivity, sens)
-        ctx.set(dut.o.ready, 1)
-        for n, row in enumerate(raw.tolist()):
-            ctx.set(dut.rate, rates[n])
-            p, _ = await transact(ctx, dut, {"counter": counters[n], "gap": False,
-                                             **dict(zip(CHANNELS, row))})
-            hw.append((p.counter, p.pitch, p.roll, p.pitch_bias, p.roll_bias, p.status))
-            await ctx.tick()
-
-    sim = Simulator(dut)
-    sim.add_clock(1e-6)
-    sim.add_testbench(tb)
-    sim.run()
+    hw, _ = feed_datapath(KalmanDatapath(), raw, rates=list(rates), counters=counters,
+                          sens=sens)
     model = KalmanModel(rates[0], sens)
     sw = []
     for n, row in enumerate(raw.tolist()):

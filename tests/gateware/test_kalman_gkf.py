@@ -4,7 +4,6 @@ the float transcription (sim.gkf_reference) and that against the host's gkf kern
 gateware against the model in the Amaranth simulator (short; Verilator: test_kalman_verilator)."""
 import numpy as np
 import pytest
-from amaranth.sim import Simulator
 
 from gateware.config import kalman_cycles_per_sample
 from gateware.kalman import KalmanDatapath
@@ -12,13 +11,13 @@ from gateware.kalman_compiler import compile_program
 from gateware.kalman_gkf import (GKF, GKF_ATOMIC, GKF_ATOMIC_PARAMS, GKF_MEMS_PARAMS,
                                  GKF_PROGRAM_PARAMS)
 from gateware.kalman_model import KalmanModel
-from protocol import CHANNELS, RATES_HZ
+from protocol import RATES_HZ
 from protocol.attitude import ANGLE_LSB_RAD, STATUS_GAP, program_of
 from protocol.calibration import REG
 from sim.gkf_reference import gkf_float
 
 from .kalman_vectors import motion_counts, random_counts
-from .stream_helpers import transact
+from .stream_helpers import feed_datapath
 
 
 def run_model(raw, rate_index=3, sens=0, writes=None, gaps=None, program=GKF):
@@ -33,33 +32,8 @@ def run_model(raw, rate_index=3, sens=0, writes=None, gaps=None, program=GKF):
 
 def run_dut(raw, rate_index=3, sens=0, writes=None, gaps=None):
     """Results and, per sample, (clocks to the result, clocks until ready for the next)."""
-    dut = KalmanDatapath(GKF)
-    results, lat = [], []
-
-    async def tb(ctx):
-        ctx.set(dut.rate, rate_index)
-        ctx.set(dut.sensitivity, sens)
-        ctx.set(dut.o.ready, 1)
-        for n, row in enumerate(raw.tolist()):
-            for addr, value in (writes or {}).get(n, ()):
-                ctx.set(dut.calib.valid, 1)
-                ctx.set(dut.calib.payload, {"addr": addr, "value": value})
-                await ctx.tick().until(dut.calib.ready)
-                ctx.set(dut.calib.valid, 0)
-            gap = bool(gaps is not None and gaps[n])
-            p, cycles = await transact(ctx, dut, {"counter": n & 0x7FFF, "gap": gap,
-                                                  **dict(zip(CHANNELS, row))})
-            busy = cycles
-            while not ctx.get(dut.i.ready):
-                await ctx.tick()
-                busy += 1
-            results.append((p.counter, p.pitch, p.roll, p.pitch_bias, p.roll_bias, p.status))
-            lat.append((cycles, busy))
-
-    sim = Simulator(dut)
-    sim.add_clock(1e-6)
-    sim.add_testbench(tb)
-    sim.run()
+    results, lat = feed_datapath(KalmanDatapath(GKF), raw, rates=rate_index, sens=sens,
+                                 writes=writes, gaps=gaps, busy=True)
     return np.array(results), lat
 
 
@@ -178,18 +152,5 @@ def test_window_overflow_and_nonpositive_divisor_match_the_gateware():
     raw = np.full((3, 6), 512)
     m = KalmanModel(3, 0, program=prog)
     sw = [m.step(n, row) for n, row in enumerate(raw.tolist())]
-    dut = KalmanDatapath(prog)
-    hw = []
-
-    async def tb(ctx):
-        ctx.set(dut.o.ready, 1)
-        for n, row in enumerate(raw.tolist()):
-            p, _ = await transact(ctx, dut, {"counter": n, "gap": False, **dict(zip(CHANNELS, row))})
-            hw.append((p.counter, p.pitch, p.roll, p.pitch_bias, p.roll_bias, p.status))
-            await ctx.tick()
-
-    sim = Simulator(dut)
-    sim.add_clock(1e-6)
-    sim.add_testbench(tb)
-    sim.run()
+    hw, _ = feed_datapath(KalmanDatapath(prog), raw)
     assert hw == sw

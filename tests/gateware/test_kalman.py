@@ -12,7 +12,7 @@ from protocol.attitude import (STATUS_GAP, STATUS_PITCH_DEGENERATE, STATUS_ROLL_
 from protocol.calibration import REG
 
 from .kalman_vectors import motion_counts, random_counts
-from .stream_helpers import feed_datapath, transact
+from .stream_helpers import feed_datapath
 
 
 def run_dut(raw, rate_index=3, sensitivity_index=0, writes=None, gaps=None):

@@ -82,7 +82,7 @@ def test_model_follows_float(rate_index, sens, program, bound):
 def test_float_is_the_hosts_gkf_without_rest():
     """sim.gkf_reference against host.attitude's kernel with the same parameters and rest
     detection off (the program's one structural difference): the same filter."""
-    from host.attitude import GkfTilt, angles_from_gravity
+    from host.attitude import GkfTilt
     from sim.gkf_reference import counts_to_si
     raw = motion_counts(1200, 300, seed=4)
     acc_g, gyr = counts_to_si(raw)

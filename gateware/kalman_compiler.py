@@ -43,7 +43,7 @@ B_KINDS = ("mem", "scale")
 PC_W = 8
 # unit latencies, from the instruction slot that starts a unit to the clock its wait ends
 # (gateware.cordic.CordicVectoringPair: accepted at slot + 1, 2 * iterations clocks;
-# gateware.kalman.SerialDivider: started at slot + 1, done frac + 3 clocks later)
+# gateware.divider.SerialDivider: started at slot + 1, done frac + 3 clocks later)
 CORDIC_DONE = 2 * kp.CORDIC_ITERATIONS + 2
 DIV_DONE = kp.DIV_FRAC + 4
 

@@ -60,7 +60,7 @@ def cordic_vector(x, y, iterations=CORDIC_ITERATIONS, guard=CORDIC_GUARD, table=
 
 def divide(n, d, frac):
     """trunc(n * 2**frac / d) for d > 0; |n| >= d saturates to +-(2**frac - 1), so d <= 0
-    saturates too (gateware.kalman.SerialDivider does the same)."""
+    saturates too (gateware.divider.SerialDivider does the same)."""
     m = abs(n)
     q = (1 << frac) - 1 if m >= d else (m << frac) // d
     return -q if n < 0 else q

@@ -155,7 +155,7 @@ def test_divider_magnitude_and_sign_match_the_model():
     frame has no check) can drive the covariance negative (found in a --kalman --faults
     board run)."""
     import random
-    from gateware.kalman import SerialDivider
+    from gateware.divider import SerialDivider
     from gateware.kalman_model import divide
     from gateware.kalman_program import DIV_FRAC, MUL_W
     dut = SerialDivider(DIV_FRAC, MUL_W)

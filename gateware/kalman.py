@@ -7,7 +7,7 @@ gateware.kalman_compiler generates from a gateware.kalman_program Program; the b
 model (gateware.kalman_model) interprets the same Program. docs/kalman.md: formats, error
 budget, schedule.
 """
-from amaranth import Array, Const, Module, Mux, Signal, signed
+from amaranth import Array, Cat, Const, Module, Mux, Signal, signed
 from amaranth.lib import data, stream, wiring
 from amaranth.lib.memory import Memory
 from amaranth.lib.wiring import In, Out
@@ -149,7 +149,7 @@ class KalmanDatapath(wiring.Component):
     def _operands(self, m, ctl, st, ra, rb, cordic, div):
         """Stage 1: the A and B multiplexers (only the inputs the program uses), the CORDIC's
         and the divider's inputs."""
-        r64, off = Signal(16), ra[:16]
+        r64, off = Signal(16, name="r64"), ra[:16]
         diff = Signal(signed(18))
         m.d.comb += [r64.eq(st.raw << 6), diff.eq(Mux(ctl.neg, off - r64, r64 - off))]
         sc = rb[:16]
@@ -175,12 +175,15 @@ class KalmanDatapath(wiring.Component):
     def _mac(self, m, ctl, st, rd_c):
         """Stages 2-5: product; its window (the shift) with the rounding bit; C +- window
         (the rounding bit as the carry in: c - (p + r) = c + ~p + ~r, one adder for both);
-        saturation to the op's width."""
+        saturation to the op's width. A zeroed result (zero_if_degen) and a calibration write
+        (loaded at idle, written one clock later) enter at the sum's register, so that the
+        write port, the output words and the flags all read one saturation."""
         w = kp.MUL_W
-        prod = Signal(signed(2 * w))
+        prod = Signal(signed(2 * w), name="prod")
         m.d.sync += prod.eq(st.ma * st.mb)
         ww = kp.WINDOW_W
-        win_c, rbit_c, win, rbit = Signal(signed(ww)), Signal(), Signal(signed(ww)), Signal()
+        win_c, win = Signal(signed(ww), name="win_c"), Signal(signed(ww), name="win")
+        rbit_c, rbit = Signal(name="rbit_c"), Signal(name="rbit")
         with m.Switch(ctl[3].sh):
             for idx, sh in enumerate(self.compiled.shifts):
                 with m.Case(idx):
@@ -188,36 +191,54 @@ class KalmanDatapath(wiring.Component):
                                  rbit_c.eq(prod[sh - 1] if sh else 0)]
         m.d.sync += [win.eq(win_c), rbit.eq(rbit_c)]
         m.d.comb += rd_c.addr.eq(ctl[3].c_addr)
-        total, sub = Signal(signed(w + 4)), ctl[4].sub ^ ctl[4].dneg
-        m.d.sync += total.eq(rd_c.data + Mux(sub, ~win, win) + (rbit ^ sub))
-        # saturation to the op's width, bit by bit: the bits from width - 1 up are the sign
-        # (fitting or not), the others the sum's bit when it fits, else the sign's complement
-        res, ovf, fits, sign = Signal(signed(w)), Signal(), Signal(), total[-1]
-        with m.Switch(ctl[5].w):
-            for idx, width in enumerate(kp.WIDTHS):
-                with m.Case(idx):
-                    top = total[width - 1:]
-                    m.d.comb += fits.eq((top == 0) | (top == (1 << len(top)) - 1))
-        m.d.comb += ovf.eq(~fits)
+        c4, cal = ctl[4], self.calib.payload
+        total, sub = Signal(signed(w + 4), name="total"), c4.sub ^ c4.dneg
+        total_c = Signal(signed(w + 4), name="total_c")
+        m.d.comb += total_c.eq(rd_c.data + Mux(sub, ~win, win) + (rbit ^ sub))
+        zero = c4.take & c4.zd & st.degen       # no measurement: innovation 0, no saturation
+        cw = len(cal.value)
+        with m.If(zero | st.cal_we):
+            m.d.sync += total[cw:].eq(0)
+        with m.Else():
+            m.d.sync += total[cw:].eq(total_c[cw:])
+        with m.If(zero):
+            m.d.sync += total[:cw].eq(0)
+        with m.Elif(st.cal_we):
+            m.d.sync += total[:cw].eq(cal.value)
+        with m.Else():
+            m.d.sync += total[:cw].eq(total_c[:cw])
+        # the width decoded at stage 4: one "sign from here up" flag per run of bits between
+        # two widths
+        widths = sorted(kp.WIDTHS)
+        force = Signal(len(widths), name="force")       # force[j]: bits widths[j]-1 .. up
+        width4 = Mux(st.cal_we, kp.WIDTHS.index(w), c4.w)
+        m.d.sync += [force[j].eq(Array(Const(int(wd <= widths[j]), 1) for wd in kp.WIDTHS)[width4])
+                     for j in range(len(widths))]
+        res, fits, sign = Signal(signed(w), name="res"), Signal(name="fits"), total[-1]
+        # whether the sum fits its width, from the adder's output (a register cuts the cone)
+        tops = [total_c[wd - 1:] for wd in kp.WIDTHS]
+        fits_c = Array((t == 0) | (t == (1 << len(t)) - 1) for t in tops)[c4.w]
+        m.d.sync += fits.eq(fits_c | zero | st.cal_we)
         for i in range(w):
-            high = [i >= width - 1 for width in kp.WIDTHS]
+            runs = [j for j, wd in enumerate(widths) if i >= wd - 1]
             low_bit = Mux(fits, total[i], ~sign)
-            if not any(high):
-                m.d.comb += res[i].eq(low_bit)
+            if runs and widths[runs[-1]] == widths[-1]:
+                m.d.comb += res[i].eq(sign)
             else:
-                m.d.comb += res[i].eq(Mux(Array(Const(h, 1) for h in high)[ctl[5].w], sign, low_bit))
-        return res, ovf
+                m.d.comb += res[i].eq(Mux(force[runs[-1]], sign, low_bit) if runs else low_bit)
+        return res, ~fits
 
     def _write(self, m, ctl, res, ovf, st, wr, ctrl_is):
         """Stage 5: the result to the register file, an output word or the degenerate flag;
-        between samples the register file's write port takes calibration writes."""
-        take = ctl.take
-        zero = ctl.zd & st.degen                # no measurement: innovation 0, no saturation
-        cal = self.calib.payload
-        m.d.comb += [wr.en.eq((take & (ctl.dst == DST["mem"])) | st.cal_we),
-                     wr.addr.eq(Mux(st.cal_we, CAL_BASE + cal.addr[:4], ctl.dst_addr)),
-                     wr.data.eq(Mux(st.cal_we, cal.value, Mux(zero, 0, res)))]
-        with m.If(take & ovf & ~zero):
+        between samples the write port takes calibration writes (one clock after the
+        idle clock that took them, their value through the sum's register)."""
+        take, cal = ctl.take, self.calib.payload
+        cal_wr, cal_addr = Signal(name="cal_wr"), Signal(4, name="cal_addr")
+        m.d.sync += [cal_wr.eq(st.cal_we), cal_addr.eq(cal.addr[:4])]
+        m.d.comb += [wr.en.eq((take & (ctl.dst == DST["mem"])) | cal_wr),
+                     wr.addr.eq(Mux(cal_wr, CAL_BASE + cal_addr, ctl.dst_addr)),
+                     wr.data.eq(res)]
+        with m.If(take & ovf):
             m.d.sync += st.satf.eq(1)
         with m.If(take & (ctl.dst == DST["out"])):
             m.d.sync += Array(st.out)[ctl.dst_addr[:2]].eq(res)
@@ -257,10 +278,11 @@ class _State:
     """The datapath's few flip-flop registers outside the register file."""
 
     def __init__(self, m):
-        self.smp, self.raw = Signal(ImuSample), Signal(10)
-        self.rate, self.sens = Signal(2), Signal(2)
-        self.step, self.prev, self.first = Signal(8), Signal(15), Signal(init=1)
-        self.accept, self.cal_we, self.fetched = Signal(), Signal(), Signal()
-        self.degen, self.satf, self.calf = Signal(), Signal(), Signal()
+        self.smp, self.raw = Signal(ImuSample, name="smp"), Signal(10, name="raw")
+        self.rate, self.sens = Signal(2, name="rate"), Signal(2, name="sens")
+        self.step, self.prev = Signal(8, name="step"), Signal(15, name="prev")
+        self.first = Signal(init=1, name="first")
+        self.accept, self.cal_we, self.fetched = (Signal(name=n) for n in ("accept", "cal_we", "fetched"))
+        self.degen, self.satf, self.calf = (Signal(name=n) for n in ("degen", "satf", "calf"))
         self.out = [Signal(signed(16), name=f"out{k}") for k in range(4)]
-        self.ma, self.mb = Signal(signed(kp.MUL_W)), Signal(signed(kp.MUL_W))
+        self.ma, self.mb = Signal(signed(kp.MUL_W), name="ma"), Signal(signed(kp.MUL_W), name="mb")

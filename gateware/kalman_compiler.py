@@ -16,7 +16,7 @@ or the divider, wait for one of them, present the result, branch). The compiler
 
 Pipeline (clock t = issue): t A, B addresses; t+1 operand multiplexers -> multiplier inputs;
 t+2 product; t+3 product window (the shift), C address; t+4 C +- window + rounding bit;
-t+5 saturate and write.
+t+4 also zero_if_degen (the degenerate flag read); t+5 saturate and write.
 """
 import dataclasses
 from dataclasses import dataclass
@@ -35,6 +35,7 @@ ADDR_W = 7
 CAL_BASE = 0
 WRITE_STAGE = 5                 # a result is written at issue + 5, readable from issue + 6
 C_STAGE = 3                     # C is addressed at issue + 3
+ZERO_STAGE = 4                  # the degenerate flag of a zero_if_degen op is read at issue + 4
 CTRL = dict(next=0, idle=1, cwait=2, dwait=3, owait=4, jump=5, jdegen=6)
 CIN = dict(none=0, first=1, go=2)     # CORDIC input: vector 0, vector 1 (starts)
 DST = dict(none=0, mem=1, out=2, degen=3)
@@ -307,6 +308,8 @@ class _Scheduler:
 
     def mac(self, op):
         ti = max(self.t, self.ready(op.a), self.ready(op.b), self.ready(op.c, C_STAGE))
+        if op.zero_if_degen:            # the flag is read with C's sum, at issue + ZERO_STAGE
+            ti = max(ti, self.wr.get(("degen",), -10) + 1 - ZERO_STAGE)
         f = self.slot(ti)
         f.update(issue=1, sub=int(op.sub), zd=int(op.zero_if_degen), w=kp.WIDTHS.index(op.width))
         a = op.a

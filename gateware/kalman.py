@@ -216,8 +216,13 @@ class KalmanDatapath(wiring.Component):
                      for j in range(len(widths))]
         res, fits, sign = Signal(signed(w), name="res"), Signal(name="fits"), total[-1]
         # whether the sum fits its width, from the adder's output (a register cuts the cone)
-        tops = [total_c[wd - 1:] for wd in kp.WIDTHS]
-        fits_c = Array((t == 0) | (t == (1 << len(t)) - 1) for t in tops)[c4.w]
+        # (nested: the top of a narrower width is the next wider one's plus a few bits)
+        eq, tops = {}, total_c[widths[-1] - 1:]
+        eq[widths[-1]] = (tops == 0) | (tops == (1 << len(tops)) - 1)
+        for lo, hi in zip(widths[-2::-1], widths[:0:-1]):
+            t = total_c[lo - 1:hi]
+            eq[lo] = eq[hi] & ((t == 0) | (t == (1 << len(t)) - 1))
+        fits_c = Array(eq[wd] for wd in kp.WIDTHS)[c4.w]
         m.d.sync += fits.eq(fits_c | zero | st.cal_we)
         for i in range(w):
             runs = [j for j, wd in enumerate(widths) if i >= wd - 1]

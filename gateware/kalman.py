@@ -20,8 +20,8 @@ from protocol import CHANNELS, COUNTER_MODULO
 from . import kalman_program as kp
 from .cordic import CordicVectoringPair
 from .divider import SerialDivider
-from .kalman_compiler import (A_KINDS, ADDR_W, CAL_BASE, CIN, CTRL, DST, PC_W, Instr,  # noqa: F401
-                              compile_program)
+from .kalman_compiler import (A_KINDS, ADDR_W, CAL_BASE, CIN, CTRL, DST, PC_W,  # noqa: F401
+                              STEP_KEY, Instr, compile_program)
 from .layouts import AttitudeResult, CalibWrite, ImuSample
 
 __all__ = ["AttitudeResult", "CalibWrite", "KalmanDatapath", "SerialDivider"]
@@ -109,6 +109,7 @@ class KalmanDatapath(wiring.Component):
         idle, cal = ctrl_is["idle"], self.calib
         m.d.comb += [cal.ready.eq(idle), self.i.ready.eq(idle & ~cal.valid),
                      st.accept.eq(self.i.valid & self.i.ready),
+                     st.load_step.eq(st.accept if STEP_KEY in self.compiled.addr else 0),
                      st.cal_we.eq(idle & cal.valid & (cal.payload.addr < N_REGISTERS)),
                      self.busy.eq(~self.i.ready)]
         with m.If(st.cal_we):
@@ -117,10 +118,10 @@ class KalmanDatapath(wiring.Component):
         d = Signal(15)
         m.d.comb += d.eq(p.counter - st.prev)
         with m.If(st.accept):
-            big = (d == 0) | (d > kp.STEP_MAX)
             m.d.sync += [st.smp.eq(p), st.rate.eq(self.rate), st.sens.eq(self.sensitivity),
-                         st.prev.eq(p.counter), st.first.eq(0),
-                         st.step.eq(Mux(st.first, 1, Mux(big, kp.STEP_MAX, d)))]
+                         st.prev.eq(p.counter), st.first.eq(0)]
+        # into the register file through the sum's register, as a calibration write (_mac)
+        m.d.comb += st.step.eq(Mux(st.first, 1, Mux((d == 0) | (d > kp.STEP_MAX), kp.STEP_MAX, d)))
         assert COUNTER_MODULO == 1 << 15
 
     def _issue(self, m, ins, st, rd_a, rd_b, div):
@@ -157,12 +158,12 @@ class KalmanDatapath(wiring.Component):
         scale = Mux(sc == 0, Mux(ctl.b_gyro, kp.GYRO_SCALE_DEFAULT, acc_default), sc)
         q = cordic.o.payload
         # CORDIC magnitudes with their guard bits (the compiler adds the guard to the shift)
-        src = dict(mem=ra, conv=diff, step=st.step, div=div.quotient, mag0=q.raw0,
+        src = dict(mem=ra, conv=diff, div=div.quotient, mag0=q.raw0,
                    ang0=q.angle0, mag1=q.raw1, ang1=q.angle1)
         a = Signal(signed(kp.MUL_W))
         used = self.compiled.a_kinds
         m.d.comb += a.eq(_mux_tree(ctl.a_kind, [A_KINDS[k if k in used else used[0]]
-                                                for k in range(len(A_KINDS))], src.get))
+                                                for k in range(1 << len(ctl.a_kind))], src.get))
         m.d.sync += [st.ma.eq(a), st.mb.eq(Mux(ctl.b_kind, scale, rb))]
         cw = kp.CORDIC_WIDTH
         neg = ctl.cabs & ra[cw - 1]             # |x|: one carry chain, (x ^ s) + s
@@ -196,22 +197,22 @@ class KalmanDatapath(wiring.Component):
         total_c = Signal(signed(w + 4), name="total_c")
         m.d.comb += total_c.eq(rd_c.data + Mux(sub, ~win, win) + (rbit ^ sub))
         zero = c4.take & c4.zd & st.degen       # no measurement: innovation 0, no saturation
-        cw = len(cal.value)
-        with m.If(zero | st.cal_we):
+        cw, load = len(cal.value), st.cal_we | st.load_step
+        with m.If(zero | load):
             m.d.sync += total[cw:].eq(0)
         with m.Else():
             m.d.sync += total[cw:].eq(total_c[cw:])
         with m.If(zero):
             m.d.sync += total[:cw].eq(0)
-        with m.Elif(st.cal_we):
-            m.d.sync += total[:cw].eq(cal.value)
+        with m.Elif(load):
+            m.d.sync += total[:cw].eq(Mux(st.cal_we, cal.value, st.step))
         with m.Else():
             m.d.sync += total[:cw].eq(total_c[:cw])
         # the width decoded at stage 4: one "sign from here up" flag per run of bits between
         # two widths
         widths = sorted(kp.WIDTHS)
         force = Signal(len(widths), name="force")       # force[j]: bits widths[j]-1 .. up
-        width4 = Mux(st.cal_we, kp.WIDTHS.index(w), c4.w)
+        width4 = Mux(load, kp.WIDTHS.index(w), c4.w)
         m.d.sync += [force[j].eq(Array(Const(int(wd <= widths[j]), 1) for wd in kp.WIDTHS)[width4])
                      for j in range(len(widths))]
         res, fits, sign = Signal(signed(w), name="res"), Signal(name="fits"), total[-1]
@@ -223,7 +224,7 @@ class KalmanDatapath(wiring.Component):
             t = total_c[lo - 1:hi]
             eq[lo] = eq[hi] & ((t == 0) | (t == (1 << len(t)) - 1))
         fits_c = Array(eq[wd] for wd in kp.WIDTHS)[c4.w]
-        m.d.sync += fits.eq(fits_c | zero | st.cal_we)
+        m.d.sync += fits.eq(fits_c | zero | load)
         for i in range(w):
             runs = [j for j, wd in enumerate(widths) if i >= wd - 1]
             low_bit = Mux(fits, total[i], ~sign)
@@ -235,13 +236,14 @@ class KalmanDatapath(wiring.Component):
 
     def _write(self, m, ctl, res, ovf, st, wr, ctrl_is):
         """Stage 5: the result to the register file, an output word or the degenerate flag;
-        between samples the write port takes calibration writes (one clock after the
-        idle clock that took them, their value through the sum's register)."""
+        between samples the write port takes calibration writes and the counter step (one
+        clock after the idle clock that took them, their value through the sum's register)."""
         take, cal = ctl.take, self.calib.payload
-        cal_wr, cal_addr = Signal(name="cal_wr"), Signal(4, name="cal_addr")
-        m.d.sync += [cal_wr.eq(st.cal_we), cal_addr.eq(cal.addr[:4])]
-        m.d.comb += [wr.en.eq((take & (ctl.dst == DST["mem"])) | cal_wr),
-                     wr.addr.eq(Mux(cal_wr, CAL_BASE + cal_addr, ctl.dst_addr)),
+        cal_wr, step_wr, cal_addr = Signal(name="cal_wr"), Signal(name="step_wr"), Signal(4, name="cal_addr")
+        m.d.sync += [cal_wr.eq(st.cal_we), step_wr.eq(st.load_step), cal_addr.eq(cal.addr[:4])]
+        step_addr = self.compiled.addr.get(STEP_KEY, 0)
+        m.d.comb += [wr.en.eq((take & (ctl.dst == DST["mem"])) | cal_wr | step_wr),
+                     wr.addr.eq(Mux(cal_wr, CAL_BASE + cal_addr, Mux(step_wr, step_addr, ctl.dst_addr))),
                      wr.data.eq(res)]
         with m.If(take & ovf):
             m.d.sync += st.satf.eq(1)
@@ -286,7 +288,7 @@ class _State:
         self.smp, self.raw = Signal(ImuSample, name="smp"), Signal(10, name="raw")
         self.rate, self.sens = Signal(2, name="rate"), Signal(2, name="sens")
         self.step, self.prev = Signal(8, name="step"), Signal(15, name="prev")
-        self.first = Signal(init=1, name="first")
+        self.first, self.load_step = Signal(init=1, name="first"), Signal(name="load_step")
         self.accept, self.cal_we, self.fetched = (Signal(name=n) for n in ("accept", "cal_we", "fetched"))
         self.degen, self.satf, self.calf = (Signal(name=n) for n in ("degen", "satf", "calf"))
         self.out = [Signal(signed(16), name=f"out{k}") for k in range(4)]

@@ -5,7 +5,8 @@ either issues one MAC op into the 6-stage pipeline, or does one control step (st
 or the divider, wait for one of them, present the result, branch). The compiler
 
 * allocates the register file: calibration registers at CAL_BASE, rate-indexed constants at
-  4-aligned addresses (the rate index is OR-ed into the low bits), constants, then registers;
+  4-aligned addresses (the rate index is OR-ed into the low bits), constants, registers, then
+  the counter step (the datapath writes it at the clock after it accepts a sample);
   the constants are the memory's initial contents;
 * picks the operand multiplexer inputs the program needs (`a_kinds`, `b_kinds`, `shifts`);
 * schedules: each op issues at the first clock at which its operands have been written (a
@@ -28,7 +29,7 @@ from protocol.calibration import N_REGISTERS
 from . import kalman_program as kp
 
 __all__ = ["compile_program", "lower", "Compiled", "Instr", "instr_layout", "CTRL", "A_KINDS",
-           "CAL_BASE", "ADDR_W", "PC_W", "SH_W",
+           "CAL_BASE", "ADDR_W", "PC_W", "SH_W", "STEP_KEY",
            "WRITE_STAGE"]
 
 ADDR_W = 7
@@ -39,7 +40,9 @@ ZERO_STAGE = 4                  # the degenerate flag of a zero_if_degen op is r
 CTRL = dict(next=0, idle=1, cwait=2, dwait=3, owait=4, jump=5, jdegen=6)
 CIN = dict(none=0, first=1, go=2)     # CORDIC input: vector 0, vector 1 (starts)
 DST = dict(none=0, mem=1, out=2, degen=3)
-A_KINDS = ("mem", "conv", "step", "div", "mag0", "ang0", "mag1", "ang1")
+A_KINDS = ("mem", "conv", "div", "mag0", "ang0", "mag1", "ang1")
+STEP_KEY = ("step",)            # the counter step: a register file word, written at accept
+STEP_WRITE = 1                  # ... at idle + 1 (readable from the second slot after idle)
 B_KINDS = ("mem", "scale")
 PC_W = 8
 # unit latencies, from the instruction slot that starts a unit to the clock its wait ends
@@ -136,6 +139,8 @@ def _key(x):
         return ("rate", x.values)
     if isinstance(x, kp.Abs):
         return _key(x.reg)
+    if isinstance(x, kp.Step):
+        return STEP_KEY
     return None
 
 
@@ -174,7 +179,7 @@ def _allocate(program):
     for op in (*_walk(program.reset), *_walk(program.sample)):
         for k in [_key(x) for x in _operands(op)] + (
                 [_dst_key(op.dst)] if isinstance(op, kp.Mac) else []):
-            if k and k[0] in ("reg", "const", "rate") and k not in keys:
+            if k and k[0] in ("reg", "const", "rate", "step") and k not in keys:
                 keys.append(k)
     addr = {}
     for a in range(N_REGISTERS):
@@ -191,7 +196,7 @@ def _allocate(program):
         addr[k] = nxt
         init[nxt:nxt + 4] = k[1]
         nxt += 4
-    for kind in ("const", "reg"):
+    for kind in ("const", "reg", "step"):
         for k in keys:
             if k[0] == kind:
                 addr[k] = nxt
@@ -316,8 +321,6 @@ class _Scheduler:
         if isinstance(a, kp.Conv):
             f.update(a_kind=A_KINDS.index("conv"), raw=a.channel, neg=int(a.negate))
             self.mem(a, "a", f)
-        elif isinstance(a, kp.Step):
-            f["a_kind"] = A_KINDS.index("step")
         elif isinstance(a, kp.DivOut):
             f["a_kind"] = A_KINDS.index("div")
         elif isinstance(a, kp.CordicOut):
@@ -406,6 +409,7 @@ def compile_program(program):
     s = _Scheduler(addr, shifts)
     s.run(program.reset)
     idle = s.control("idle", s.drain())
+    s.wr[STEP_KEY] = idle + STEP_WRITE
     s.run(program.sample)
     if s.cordic == "running":
         raise ValueError("the sample program ends with the CORDIC running")

@@ -27,12 +27,12 @@ from .layouts import AttitudeResult, CalibWrite, ImuSample
 __all__ = ["AttitudeResult", "CalibWrite", "KalmanDatapath", "SerialDivider"]
 
 
-def ctl_layout(addr_w=ADDR_W, sh_w=4):
+def ctl_layout(addr_w=ADDR_W, sh_w=4, n_sh=16):
     """What travels down the MAC pipeline with an issued op (stage k reads ctl[k])."""
     return data.StructLayout({
-        "take": 1, "a_kind": 3, "neg": 1, "b_kind": 1, "b_gyro": 1, "cin": 2, "cabs": 1,
-        "dstart": 1, "c_addr": addr_w, "sh": sh_w, "sub": 1, "dneg": 1, "w": 2, "zd": 1,
-        "dst": 2, "dst_addr": addr_w,
+        "take": 1, "a_kind": 3, "a_hot": len(A_KINDS), "neg": 1, "b_kind": 1, "b_gyro": 1,
+        "cin": 2, "cabs": 1, "dstart": 1, "c_addr": addr_w, "sh": sh_w, "sub": 1, "dneg": 1, "w": 2, "zd": 1,
+        "dst": 2, "dst_addr": addr_w, "sh_hot": n_sh,
     })
 
 
@@ -130,11 +130,13 @@ class KalmanDatapath(wiring.Component):
         def addr(a, use_rate):
             return a | Mux(use_rate, st.rate, 0)
         dt_x = Array(Const(x, 1) for x in kp.DT_EXTRA)[st.rate]
-        layout = ctl_layout(self.compiled.addr_w, self.compiled.sh_w)
+        layout = ctl_layout(self.compiled.addr_w, self.compiled.sh_w, len(self.compiled.shifts))
         ctl = [Signal(layout, name=f"ctl{k}") for k in range(6)]
         m.d.comb += [rd_a.addr.eq(addr(ins.a_addr, ins.a_rate)),
                      rd_b.addr.eq(addr(ins.b_addr, ins.b_rate))]
         c0 = ctl[0]
+        m.d.comb += c0.a_hot.eq(1 << ins.a_kind)
+        m.d.comb += c0.sh_hot.eq(1 << c0.sh)
         m.d.comb += [c0.take.eq(ins.issue & st.fetched), c0.cin.eq(Mux(st.fetched, ins.cin, 0)),
                      c0.dstart.eq(ins.dstart & st.fetched), c0.c_addr.eq(addr(ins.c_addr, ins.c_rate)),
                      c0.sh.eq(ins.sh + (ins.sh_dt & dt_x) if self.compiled.dt_shift else ins.sh),
@@ -150,9 +152,11 @@ class KalmanDatapath(wiring.Component):
     def _operands(self, m, ctl, st, ra, rb, cordic, div):
         """Stage 1: the A and B multiplexers (only the inputs the program uses), the CORDIC's
         and the divider's inputs."""
-        r64, off = Signal(16, name="r64"), ra[:16]
-        diff = Signal(signed(18))
-        m.d.comb += [r64.eq(st.raw << 6), diff.eq(Mux(ctl.neg, off - r64, r64 - off))]
+        # +-(raw * 64 - off) in one adder: r - o - neg, inverted when neg (~(x - 1) = -x)
+        r64, off, t = Signal(18, name="r64"), Signal(18, name="off"), Signal(18, name="conv_t")
+        diff = Signal(signed(18), name="conv")
+        m.d.comb += [r64.eq(st.raw << 6), off.eq(ra[:16]), t.eq(r64 + ~off + ~ctl.neg),
+                     diff.eq(t ^ ctl.neg.replicate(18))]
         sc = rb[:16]
         acc_default = Array(Const(x, 16) for x in kp.ACC_SCALE_DEFAULT)[st.sens]
         scale = Mux(sc == 0, Mux(ctl.b_gyro, kp.GYRO_SCALE_DEFAULT, acc_default), sc)
@@ -161,9 +165,13 @@ class KalmanDatapath(wiring.Component):
         src = dict(mem=ra, conv=diff, div=div.quotient, mag0=q.raw0,
                    ang0=q.angle0, mag1=q.raw1, ang1=q.angle1)
         a = Signal(signed(kp.MUL_W))
-        used = self.compiled.a_kinds
-        m.d.comb += a.eq(_mux_tree(ctl.a_kind, [A_KINDS[k if k in used else used[0]]
-                                                for k in range(1 << len(ctl.a_kind))], src.get))
+        # AND-OR on the op's one-hot source (decoded at issue): fewer LUTs than a mux tree
+        acc = 0
+        for k in self.compiled.a_kinds:
+            v = Signal(signed(kp.MUL_W), name=f"a_{A_KINDS[k]}")
+            m.d.comb += v.eq(src[A_KINDS[k]])
+            acc = acc | (v & ctl.a_hot[k].replicate(kp.MUL_W))
+        m.d.comb += a.eq(acc)
         m.d.sync += [st.ma.eq(a), st.mb.eq(Mux(ctl.b_kind, scale, rb))]
         cw = kp.CORDIC_WIDTH
         neg = ctl.cabs & ra[cw - 1]             # |x|: one carry chain, (x ^ s) + s
@@ -185,11 +193,14 @@ class KalmanDatapath(wiring.Component):
         ww = kp.WINDOW_W
         win_c, win = Signal(signed(ww), name="win_c"), Signal(signed(ww), name="win")
         rbit_c, rbit = Signal(name="rbit_c"), Signal(name="rbit")
-        with m.Switch(ctl[3].sh):
-            for idx, sh in enumerate(self.compiled.shifts):
-                with m.Case(idx):
-                    m.d.comb += [win_c.eq(prod[sh:].as_signed()),
-                                 rbit_c.eq(prod[sh - 1] if sh else 0)]
+        wacc, racc = 0, 0               # AND-OR on the one-hot shift, as the A multiplexer
+        for idx, sh in enumerate(self.compiled.shifts):
+            v = Signal(signed(ww), name=f"win{sh}")
+            m.d.comb += v.eq(prod[sh:].as_signed())
+            wacc = wacc | (v & ctl[3].sh_hot[idx].replicate(ww))
+            if sh:
+                racc = racc | (prod[sh - 1] & ctl[3].sh_hot[idx])
+        m.d.comb += [win_c.eq(wacc), rbit_c.eq(racc)]
         m.d.sync += [win.eq(win_c), rbit.eq(rbit_c)]
         m.d.comb += rd_c.addr.eq(ctl[3].c_addr)
         c4, cal = ctl[4], self.calib.payload
@@ -265,20 +276,6 @@ class KalmanDatapath(wiring.Component):
         ]
         with m.If(self.o.valid & self.o.ready):
             m.d.sync += [st.satf.eq(0), st.calf.eq(0)]
-
-
-def _mux_tree(sel, keys, value):
-    """value(keys[sel]) as a binary tree of 2:1 multiplexers on the bits of sel (maps to
-    fewer LUTs than a parallel case on xc2vp); subtrees with equal keys fold away."""
-    level = [(k,) for k in keys]
-    for i in range(len(sel)):
-        if len(level) == 1:
-            break
-        level = [a if a == b else (i, a, b) for a, b in zip(level[::2], level[1::2])]
-
-    def build(node):
-        return value(node[0]) if len(node) == 1 else Mux(sel[node[0]], build(node[2]), build(node[1]))
-    return build(level[0])
 
 
 class _State:

@@ -205,7 +205,7 @@ def gkf_program(params=None, name="gkf", tilt0=GKF_TILT0, bias0=GKF_BIAS0,
     for k, ((ch, sg), (off, sc)) in enumerate(zip(BODY_GYRO, gyro_regs)):
         rates += [mac(f"wt{k}", Conv(ch, sg < 0, off), Scale(sc, True), zero, 0, 35),
                   mac(f"nwb{k}", f"wt{k}", Const(c2pi), f"b{k}", 30, sub=True)]   # b - w
-    front = [mac("dts", Step(), dtm), *acc,
+    front = [*acc, mac("dts", Step(), dtm),     # Step is readable from the 2nd slot after idle
              CordicStart(Abs(R("a2")), R("a0"), Abs(R("a0")), R("a1")),   # |(z, x)|, |(x, y)|
              *rates,
              mac("thr", Const(k2thr), Cal(REG["acc_min"]), zero, 8, 32),

@@ -219,7 +219,8 @@ def seed_program(r=0.3, q_angle=0.001, q_gyro=0.003, p0=1.0):
                  Scale(REG["gyro_scale_pitch"] + k, True), R(f"bias{k}"), 0, 35, sub=True)
              for k, (ch, sg) in enumerate(gyros)]
     # dts, 2 dts and 4 dts: each dt product below then shifts by the same 24 bits
-    front = (Mac(R("dts"), Step(), dtm, zero, 0, 35), *acc, *rates,
+    # (Step is readable from the second slot after idle: the conversions first)
+    front = (acc[0], Mac(R("dts"), Step(), dtm, zero, 0, 35), *acc[1:], *rates,
              Mac(R("dts2"), R("dts"), Const(2), zero, 0, 35),
              Mac(R("dts4"), R("dts"), Const(4), zero, 0, 35),
              Mac(R("thr"), Const(k2c), Cal(REG["acc_min"]), zero, 8, 32),

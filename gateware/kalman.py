@@ -32,7 +32,7 @@ def ctl_layout(addr_w=ADDR_W, sh_w=4, n_sh=16):
     return data.StructLayout({
         "take": 1, "a_kind": 3, "a_hot": len(A_KINDS), "neg": 1, "b_kind": 1, "b_gyro": 1,
         "cin": 2, "cabs": 1, "dstart": 1, "c_addr": addr_w, "sh": sh_w, "sub": 1, "dneg": 1, "w": 2, "zd": 1,
-        "dst": 2, "dst_addr": addr_w, "sh_hot": n_sh,
+        "dst": 2, "dst_addr": addr_w, "sh_hot": n_sh, "fine": 1,
     })
 
 
@@ -143,7 +143,7 @@ class KalmanDatapath(wiring.Component):
                      # a quotient is read as its magnitude; its sign flips the op's +-
                      c0.dneg.eq((ins.a_kind == A_KINDS.index("div")) & div.negative)]
         m.d.comb += [c0[f].eq(ins[f]) for f in ("a_kind", "neg", "b_kind", "b_gyro", "cabs", "sub",
-                                                "w", "zd", "dst", "dst_addr")]
+                                                "w", "zd", "dst", "dst_addr", "fine")]
         m.d.sync += [ctl[k].eq(ctl[k - 1]) for k in range(1, 6)]
         # the raw channel of a conversion is picked here, off the stage 1 adder's path
         m.d.sync += st.raw.eq(Array(st.smp[ch] for ch in CHANNELS)[ins.raw])
@@ -190,23 +190,33 @@ class KalmanDatapath(wiring.Component):
         w = kp.MUL_W
         prod = Signal(signed(2 * w), name="prod")
         m.d.sync += prod.eq(st.ma * st.mb)
-        ww = kp.WINDOW_W
-        win_c, win = Signal(signed(ww), name="win_c"), Signal(signed(ww), name="win")
+        # stage 3: the window at the coarse shift, one bit wider per fine step, inverted for a
+        # subtraction (c - (p + r) = c + ~p + ~r)
+        ww, d = kp.WINDOW_W, self.compiled.fine
+        sub3 = ctl[3].sub ^ ctl[3].dneg
+        win_c, win = Signal(signed(ww + d), name="win_c"), Signal(signed(ww + d), name="win")
         rbit_c, rbit = Signal(name="rbit_c"), Signal(name="rbit")
         wacc, racc = 0, 0               # AND-OR on the one-hot shift, as the A multiplexer
         for idx, sh in enumerate(self.compiled.shifts):
-            v = Signal(signed(ww), name=f"win{sh}")
+            v = Signal(signed(ww + d), name=f"win{sh}")
             m.d.comb += v.eq(prod[sh:].as_signed())
-            wacc = wacc | (v & ctl[3].sh_hot[idx].replicate(ww))
+            wacc = wacc | (v & ctl[3].sh_hot[idx].replicate(ww + d))
             if sh:
                 racc = racc | (prod[sh - 1] & ctl[3].sh_hot[idx])
-        m.d.comb += [win_c.eq(wacc), rbit_c.eq(racc)]
+        m.d.comb += [win_c.eq(wacc ^ sub3.replicate(ww + d)), rbit_c.eq(racc ^ sub3)]
         m.d.sync += [win.eq(win_c), rbit.eq(rbit_c)]
         m.d.comb += rd_c.addr.eq(ctl[3].c_addr)
+        # stage 4: C + the window (or the window d bits further: the fine shift) + the
+        # rounding bit (the carry in)
         c4, cal = ctl[4], self.calib.payload
-        total, sub = Signal(signed(w + 4), name="total"), c4.sub ^ c4.dneg
-        total_c = Signal(signed(w + 4), name="total_c")
-        m.d.comb += total_c.eq(rd_c.data + Mux(sub, ~win, win) + (rbit ^ sub))
+        wsel, rsel = Signal(signed(ww), name="wsel"), Signal(name="rsel")
+        if d:
+            m.d.comb += [wsel.eq(Mux(c4.fine, win[d:d + ww], win[:ww])),
+                         rsel.eq(Mux(c4.fine, win[d - 1], rbit))]
+        else:
+            m.d.comb += [wsel.eq(win), rsel.eq(rbit)]
+        total, total_c = Signal(signed(w + 4), name="total"), Signal(signed(w + 4), name="total_c")
+        m.d.comb += total_c.eq(rd_c.data + wsel + rsel)
         zero = c4.take & c4.zd & st.degen       # no measurement: innovation 0, no saturation
         cw, load = len(cal.value), st.cal_we | st.load_step
         with m.If(zero | load):

@@ -62,7 +62,7 @@ def instr_layout(addr_w=ADDR_W, pc_w=PC_W, sh_w=SH_W):
     return data.StructLayout({
         "issue": 1, "a_kind": 3, "a_addr": addr_w, "a_rate": 1, "raw": 3, "neg": 1,
         "b_kind": 1, "b_gyro": 1, "b_addr": addr_w, "b_rate": 1, "c_addr": addr_w, "c_rate": 1,
-        "dst": 2, "dst_addr": addr_w, "sh": sh_w, "sh_dt": 1, "w": 2, "sub": 1, "zd": 1,
+        "dst": 2, "dst_addr": addr_w, "sh": sh_w, "sh_dt": 1, "fine": 1, "w": 2, "sub": 1, "zd": 1,
         "ctrl": 3, "target": pc_w, "cin": 2, "cabs": 1, "dstart": 1,
     })
 
@@ -81,6 +81,7 @@ class Compiled:
     init: list           # register file contents at configuration
     code: list           # one dict of Instr fields per ROM word
     shifts: tuple        # product window shifts, indexed by Instr.sh
+    fine: int            # Instr.fine adds this to the shift (in the accumulate stage; 0: none)
     a_kinds: tuple       # A multiplexer inputs used
     idle_pc: int
     dt_shift: bool       # some op's shift depends on the rate (a DtShift, DT_EXTRA not uniform)
@@ -270,17 +271,35 @@ def lower(program):
 
 
 def _shifts(program):
-    s = set()
+    s, dt = set(), False
     for op in (*_walk(program.reset), *_walk(program.sample)):
         if isinstance(op, kp.Mac):
             sh = op.shift
+            dt |= isinstance(sh, kp.DtShift)
             s |= {sh.base, sh.base + 1} if isinstance(sh, kp.DtShift) else {sh}
-    return tuple(sorted(s))
+    return tuple(sorted(s)), dt
+
+
+def _split_shifts(shifts):
+    """(coarse shifts, fine offset d): every shift is a coarse one or a coarse one + d, with
+    the fewest coarse shifts (the window multiplexer's inputs; the accumulate stage picks
+    the window or the window shifted by d). Greedy from the smallest, per d: optimal, as
+    the shifts d apart form chains that need every other one."""
+    best = (shifts, 0)
+    for d in range(1, max(shifts, default=0) + 1):
+        coarse, covered = [], set()
+        for x in shifts:
+            if x not in covered:
+                coarse.append(x)
+                covered |= {x, x + d}
+        if len(coarse) < len(best[0]):
+            best = (tuple(coarse), d)
+    return best
 
 
 class _Scheduler:
-    def __init__(self, addr, shifts):
-        self.addr, self.shifts = addr, shifts
+    def __init__(self, addr, shifts, fine=0):
+        self.addr, self.shifts, self.fine = addr, shifts, fine
         self.code = []
         self.wr = {}             # destination key -> clock of its write
         self.cordic = "idle"     # idle | running | done (result held)
@@ -337,7 +356,8 @@ class _Scheduler:
         if isinstance(sh, kp.DtShift):
             f.update(sh=self.shifts.index(sh.base), sh_dt=1)
         else:
-            f["sh"] = self.shifts.index(sh)
+            fine = sh not in self.shifts
+            f.update(sh=self.shifts.index(sh - self.fine if fine else sh), fine=int(fine))
         d = _dst_key(op.dst)
         if d[0] in ("reg", "cal"):
             f.update(dst=DST["mem"], dst_addr=self.addr[d])
@@ -402,11 +422,13 @@ class _Scheduler:
 def compile_program(program):
     source, program = program, lower(program)
     addr, init, addr_w = _allocate(program)
-    shifts = _shifts(program)
+    shifts, dt = _shifts(program)
+    # (a rate-dependent shift adds to the coarse index: no fine offset then)
+    shifts, fine = (shifts, 0) if dt else _split_shifts(shifts)
     sh_w = max(SH_W, _bits(len(shifts)))
     if sh_w > MAX_SH_W:
         raise ValueError(f"{len(shifts)} product shifts; the instruction holds {1 << MAX_SH_W}")
-    s = _Scheduler(addr, shifts)
+    s = _Scheduler(addr, shifts, fine)
     s.run(program.reset)
     idle = s.control("idle", s.drain())
     s.wr[STEP_KEY] = idle + STEP_WRITE
@@ -418,5 +440,5 @@ def compile_program(program):
     if pc_w > MAX_PC_W:
         raise ValueError(f"program {program.name}: {s.t} instructions, more than {1 << MAX_PC_W}")
     a_kinds = tuple(sorted({f.get("a_kind", 0) for f in s.code if f.get("issue")}))
-    return Compiled(source, addr, init, s.code, shifts, a_kinds, idle,
+    return Compiled(source, addr, init, s.code, shifts, fine, a_kinds, idle,
                     any(f.get("sh_dt") for f in s.code), addr_w, pc_w, sh_w)

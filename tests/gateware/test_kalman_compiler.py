@@ -73,7 +73,8 @@ def test_refused_programs(sample, match):
 
 def test_lowering_keeps_results_and_merges_shifts():
     """lower(): every rescaled op computes the same product window (v 2^k at shift s + k),
-    the magnitude reads shift by the guard, and the seed program needs 5 product shifts."""
+    the magnitude reads shift by the guard, and the seed program needs 5 product shifts: 4 at
+    the window multiplexer, 36 = 34 + the fine offset 2 in the accumulate stage."""
     low = lower(kp.SEED)
     pairs = list(zip(_macs(kp.SEED.reset + kp.SEED.sample), _macs(low.reset + low.sample)))
     assert len(pairs) == sum(1 for _ in _macs(kp.SEED.reset + kp.SEED.sample))
@@ -87,16 +88,30 @@ def test_lowering_keeps_results_and_merges_shifts():
         assert getattr(op, f0) == getattr(src, f0) if k == 0 else \
             getattr(op, f0).value == getattr(src, f0).value << k
         assert (op.dst, op.c, op.width, op.sub) == (src.dst, src.c, src.width, src.sub)
-    assert compile_program(kp.SEED).shifts == (0, 8, 24, 34, 36)
+    c = compile_program(kp.SEED)
+    assert (c.shifts, c.fine) == ((0, 8, 24, 34), 2)
+    ops = [f for f in c.code if f.get("issue")]
+    assert {c.shifts[f.get("sh", 0)] + c.fine * f.get("fine", 0) for f in ops} == {0, 8, 24, 34, 36}
+
+
+def test_split_shifts_covers_every_shift_with_the_fewest_coarse_ones():
+    from gateware.kalman_compiler import _split_shifts
+    assert _split_shifts((0, 8, 15, 16, 19, 23, 29, 30, 31, 32, 33, 34, 37, 38, 45)) == (
+        (0, 8, 15, 19, 23, 29, 31, 33, 37, 45), 1)
+    assert _split_shifts((3, 5, 7, 9)) == ((3, 7), 2)        # a chain needs every other one
+    assert _split_shifts((4,)) == ((4,), 0)
+    for shifts in [(0, 8, 24, 34, 36), (1, 2, 3, 10, 20, 21)]:
+        coarse, d = _split_shifts(shifts)
+        assert set(shifts) <= set(coarse) | {x + d for x in coarse} and set(coarse) <= set(shifts)
 
 
 def test_fields_grow_with_the_program():
-    """A program beyond the seed's register file / 256 instructions / 16 shifts gets wider
+    """A program beyond the seed's register file / 256 instructions / 16 coarse shifts gets wider
     fields; the seed keeps the narrow ones (its microcode is unchanged)."""
     from gateware.kalman_compiler import ADDR_W, PC_W, SH_W
     seed = compile_program(kp.SEED)
     assert (seed.addr_w, seed.pc_w, seed.sh_w) == (ADDR_W, PC_W, SH_W)
-    ops = tuple(kp.Mac(kp.Reg(f"r{k}"), kp.Reg(f"s{k}"), kp.Reg(f"t{k}"), kp.Const(0), k % 20, 35)
+    ops = tuple(kp.Mac(kp.Reg(f"r{k}"), kp.Reg(f"s{k}"), kp.Reg(f"t{k}"), kp.Const(0), k % 34, 35)
                 for k in range(50))
     c = compile_program(kp.Program("big", (), ops * 8))
     assert c.addr_w == 8 and c.pc_w == 9 and c.sh_w == 5

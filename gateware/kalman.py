@@ -31,7 +31,7 @@ def ctl_layout(addr_w=ADDR_W, sh_w=4, n_sh=16):
     """What travels down the MAC pipeline with an issued op (stage k reads ctl[k])."""
     return data.StructLayout({
         "take": 1, "a_kind": 3, "a_hot": len(A_KINDS), "neg": 1, "b_kind": 1, "b_gyro": 1,
-        "cin": 2, "cabs": 1, "dstart": 1, "c_addr": addr_w, "sh": sh_w, "sub": 1, "dneg": 1, "w": 2, "zd": 1,
+        "cin": 2, "cabs": 1, "dstart": 1, "c_addr": addr_w, "sh": sh_w, "sub": 1, "w": 2, "zd": 1,
         "dst": 2, "dst_addr": addr_w, "sh_hot": n_sh, "fine": 1,
     })
 
@@ -84,23 +84,25 @@ class KalmanDatapath(wiring.Component):
 
     def _sequencer(self, m, rom, st, cordic, div):
         """The program counter: the ROM is read at the next pc, so its word is the current
-        instruction; wait instructions hold the pc until their condition."""
+        instruction; wait instructions hold the pc (and the ROM's output, by its read enable)
+        until their condition."""
         rd = rom.read_port()
         c = self.compiled
-        pc, fetched = Signal(c.pc_w), st.fetched
+        # the first clock after reset fetches word 0 (pc + 1): no op, no control step in it
+        pc, fetched = Signal(c.pc_w, init=(1 << c.pc_w) - 1, name="pc"), st.fetched
         ins = Signal(c.instr)
         m.d.sync += fetched.eq(1)
-        # the first clock after reset fetches word 0: no op, no control step in it
         m.d.comb += ins.eq(rd.data)
         ctrl_is = {k: fetched & (ins.ctrl == v) for k, v in CTRL.items()}
         advance = (ctrl_is["next"] | ctrl_is["jdegen"] | (ctrl_is["idle"] & st.accept)
                    | (ctrl_is["cwait"] & cordic.o.valid) | (ctrl_is["dwait"] & div.done)
                    | (ctrl_is["owait"] & self.o.ready))
         jump = ctrl_is["jump"] | (ctrl_is["jdegen"] & st.degen)
-        nxt = Signal(c.pc_w)
-        m.d.comb += [nxt.eq(Mux(jump, ins.target, Mux(advance, pc + 1, pc))), rd.addr.eq(nxt),
-                     cordic.o.ready.eq(ctrl_is["cwait"])]
-        m.d.sync += pc.eq(nxt)
+        nxt, move = Signal(c.pc_w, name="nxt"), Signal(name="move")
+        m.d.comb += [nxt.eq(Mux(jump, ins.target, pc + 1)), move.eq(advance | jump | ~fetched),
+                     rd.addr.eq(nxt), rd.en.eq(move), cordic.o.ready.eq(ctrl_is["cwait"])]
+        with m.If(move):
+            m.d.sync += pc.eq(nxt)
         return ins, ctrl_is
 
     def _accept(self, m, ins, ctrl_is, st):
@@ -141,8 +143,8 @@ class KalmanDatapath(wiring.Component):
                      c0.dstart.eq(ins.dstart & st.fetched), c0.c_addr.eq(addr(ins.c_addr, ins.c_rate)),
                      c0.sh.eq(ins.sh + (ins.sh_dt & dt_x) if self.compiled.dt_shift else ins.sh),
                      # a quotient is read as its magnitude; its sign flips the op's +-
-                     c0.dneg.eq((ins.a_kind == A_KINDS.index("div")) & div.negative)]
-        m.d.comb += [c0[f].eq(ins[f]) for f in ("a_kind", "neg", "b_kind", "b_gyro", "cabs", "sub",
+                     c0.sub.eq(ins.sub ^ ((ins.a_kind == A_KINDS.index("div")) & div.negative))]
+        m.d.comb += [c0[f].eq(ins[f]) for f in ("a_kind", "neg", "b_kind", "b_gyro", "cabs",
                                                 "w", "zd", "dst", "dst_addr", "fine")]
         m.d.sync += [ctl[k].eq(ctl[k - 1]) for k in range(1, 6)]
         # the raw channel of a conversion is picked here, off the stage 1 adder's path
@@ -162,7 +164,7 @@ class KalmanDatapath(wiring.Component):
         scale = Mux(sc == 0, Mux(ctl.b_gyro, kp.GYRO_SCALE_DEFAULT, acc_default), sc)
         q = cordic.o.payload
         # CORDIC magnitudes with their guard bits (the compiler adds the guard to the shift)
-        src = dict(mem=ra, conv=diff, div=div.quotient, mag0=q.raw0,
+        src = dict(mem=ra, conv=diff << self.compiled.conv_lsb, div=div.quotient, mag0=q.raw0,
                    ang0=q.angle0, mag1=q.raw1, ang1=q.angle1)
         a = Signal(signed(kp.MUL_W))
         # AND-OR on the op's one-hot source (decoded at issue): fewer LUTs than a mux tree
@@ -172,7 +174,7 @@ class KalmanDatapath(wiring.Component):
             m.d.comb += v.eq(src[A_KINDS[k]])
             acc = acc | (v & ctl.a_hot[k].replicate(kp.MUL_W))
         m.d.comb += a.eq(acc)
-        m.d.sync += [st.ma.eq(a), st.mb.eq(Mux(ctl.b_kind, scale, rb))]
+        m.d.sync += [st.ma.eq(a), st.mb.eq(Mux(ctl.b_kind, scale << self.compiled.scale_lsb, rb))]
         cw = kp.CORDIC_WIDTH
         neg = ctl.cabs & ra[cw - 1]             # |x|: one carry chain, (x ^ s) + s
         xa = Signal(signed(cw))
@@ -193,7 +195,7 @@ class KalmanDatapath(wiring.Component):
         # stage 3: the window at the coarse shift, one bit wider per fine step, inverted for a
         # subtraction (c - (p + r) = c + ~p + ~r)
         ww, d = kp.WINDOW_W, self.compiled.fine
-        sub3 = ctl[3].sub ^ ctl[3].dneg
+        sub3 = ctl[3].sub
         win_c, win = Signal(signed(ww + d), name="win_c"), Signal(signed(ww + d), name="win")
         rbit_c, rbit = Signal(name="rbit_c"), Signal(name="rbit")
         wacc, racc = 0, 0               # AND-OR on the one-hot shift, as the A multiplexer

@@ -52,6 +52,8 @@ CORDIC_DONE = 2 * kp.CORDIC_ITERATIONS + 2
 DIV_DONE = kp.DIV_FRAC + 4
 
 SH_W = 4
+# headroom of a Conv (18 bits signed) and a Scale (16 bits unsigned) in MUL_W-bit operands
+CONV_LSB_MAX, SCALE_LSB_MAX = kp.MUL_W - 18, kp.MUL_W - 1 - 16
 # a program larger than the seed widens its fields (Compiled.addr_w / pc_w / sh_w) up to these
 MAX_ADDR_W, MAX_PC_W, MAX_SH_W = 8, 10, 5
 
@@ -88,6 +90,8 @@ class Compiled:
     addr_w: int = ADDR_W     # register file address bits (2**addr_w words)
     pc_w: int = PC_W         # program counter bits
     sh_w: int = SH_W         # shift index bits
+    conv_lsb: int = 0        # the A multiplexer's Conv input is Conv * 2**conv_lsb
+    scale_lsb: int = 0       # the B multiplexer's Scale input is Scale * 2**scale_lsb
 
     @property
     def instr(self):
@@ -230,11 +234,13 @@ def _map_macs(ops, f):
                  else f(op) if isinstance(op, kp.Mac) else op for op in ops)
 
 
-def lower(program):
+def lower(program, conv_lsb=0, scale_lsb=0):
     """The program as the datapath runs it, with the same results: a CORDIC magnitude's op
     shifts by the guard; a DtShift with one DT_EXTRA for every rate becomes an int; an op
-    with a constant factor whose shift no other op uses is rescaled to the next shift in use
-    (rnd(v * 2**k * x, s + k) = rnd(v * x, s)), so the product window has fewer inputs."""
+    reading a Conv (which the datapath reads as Conv * 2**conv_lsb) or a Scale (read as
+    Scale * 2**scale_lsb) shifts by as much more; an op with a constant factor whose shift
+    no other op uses is rescaled to the next shift in use (rnd(v * 2**k * x, s + k) =
+    rnd(v * x, s)), so the product window has fewer inputs."""
     uniform = len(set(kp.DT_EXTRA)) == 1
 
     def base(op):
@@ -242,7 +248,12 @@ def lower(program):
         if isinstance(op.a, kp.CordicOut) and op.a.what == "mag":
             return dataclasses.replace(op, shift=kp.CORDIC_GUARD)
         if isinstance(op.shift, kp.DtShift) and uniform:
-            return dataclasses.replace(op, shift=op.shift.base + kp.DT_EXTRA[0])
+            op = dataclasses.replace(op, shift=op.shift.base + kp.DT_EXTRA[0])
+        k = conv_lsb * isinstance(op.a, kp.Conv) + scale_lsb * isinstance(op.b, kp.Scale)
+        if k:
+            sh = op.shift
+            op = dataclasses.replace(op, shift=kp.DtShift(sh.base + k) if isinstance(sh, kp.DtShift)
+                                     else sh + k)
         return op
 
     reset, sample = _map_macs(program.reset, base), _map_macs(program.sample, base)
@@ -419,12 +430,29 @@ class _Scheduler:
                 raise TypeError(f"not an op: {op!r}")
 
 
+def _lowered(program):
+    """The lowering with the smallest window multiplexer (coarse shifts x window bits, the
+    fine offset widening the window): Conv and Scale placed higher in
+    the multiplier's inputs (up to their headroom in MUL_W bits) move the conversions' shifts
+    next to the others'. Returns (lowered program, coarse shifts, fine offset, conv_lsb,
+    scale_lsb)."""
+    best = None
+    for k in range(CONV_LSB_MAX + SCALE_LSB_MAX + 1):
+        kc = min(k, CONV_LSB_MAX)
+        low = lower(program, kc, k - kc)
+        shifts, dt = _shifts(low)
+        # (a rate-dependent shift adds to the coarse index: no fine offset then)
+        shifts, fine = (shifts, 0) if dt else _split_shifts(shifts)
+        cost = len(shifts) * (kp.WINDOW_W + fine)      # the window multiplexer's inputs
+        if best is None or cost < best[0]:
+            best = (cost, low, shifts, fine, kc, k - kc)
+    return best[1:]
+
+
 def compile_program(program):
-    source, program = program, lower(program)
+    source = program
+    program, shifts, fine, conv_lsb, scale_lsb = _lowered(program)
     addr, init, addr_w = _allocate(program)
-    shifts, dt = _shifts(program)
-    # (a rate-dependent shift adds to the coarse index: no fine offset then)
-    shifts, fine = (shifts, 0) if dt else _split_shifts(shifts)
     sh_w = max(SH_W, _bits(len(shifts)))
     if sh_w > MAX_SH_W:
         raise ValueError(f"{len(shifts)} product shifts; the instruction holds {1 << MAX_SH_W}")
@@ -441,4 +469,4 @@ def compile_program(program):
         raise ValueError(f"program {program.name}: {s.t} instructions, more than {1 << MAX_PC_W}")
     a_kinds = tuple(sorted({f.get("a_kind", 0) for f in s.code if f.get("issue")}))
     return Compiled(source, addr, init, s.code, shifts, fine, a_kinds, idle,
-                    any(f.get("sh_dt") for f in s.code), addr_w, pc_w, sh_w)
+                    any(f.get("sh_dt") for f in s.code), addr_w, pc_w, sh_w, conv_lsb, scale_lsb)

@@ -73,8 +73,8 @@ def test_refused_programs(sample, match):
 
 def test_lowering_keeps_results_and_merges_shifts():
     """lower(): every rescaled op computes the same product window (v 2^k at shift s + k),
-    the magnitude reads shift by the guard, and the seed program needs 5 product shifts: 4 at
-    the window multiplexer, 36 = 34 + the fine offset 2 in the accumulate stage."""
+    the magnitude reads shift by the guard, and the seed program needs 5 product shifts; its
+    compiled form 3 at the window multiplexer and a fine offset in the accumulate stage."""
     low = lower(kp.SEED)
     pairs = list(zip(_macs(kp.SEED.reset + kp.SEED.sample), _macs(low.reset + low.sample)))
     assert len(pairs) == sum(1 for _ in _macs(kp.SEED.reset + kp.SEED.sample))
@@ -88,10 +88,16 @@ def test_lowering_keeps_results_and_merges_shifts():
         assert getattr(op, f0) == getattr(src, f0) if k == 0 else \
             getattr(op, f0).value == getattr(src, f0).value << k
         assert (op.dst, op.c, op.width, op.sub) == (src.dst, src.c, src.width, src.sub)
+    # compiled, Conv and Scale are read 17 and 9 bits up: the conversions shift by 26 more
+    # (0 -> 26, 8 -> 34), and 26 = 24 + 2, 36 = 34 + 2 leave 3 window inputs
     c = compile_program(kp.SEED)
-    assert (c.shifts, c.fine) == ((0, 8, 24, 34), 2)
+    assert (c.shifts, c.fine, c.conv_lsb, c.scale_lsb) == ((0, 24, 34), 2, 17, 9)
     ops = [f for f in c.code if f.get("issue")]
-    assert {c.shifts[f.get("sh", 0)] + c.fine * f.get("fine", 0) for f in ops} == {0, 8, 24, 34, 36}
+    assert {c.shifts[f.get("sh", 0)] + c.fine * f.get("fine", 0) for f in ops} == {0, 24, 26, 34, 36}
+    low = lower(kp.SEED, 17, 9)
+    for src, op in zip(_macs(kp.SEED.reset + kp.SEED.sample), _macs(low.reset + low.sample)):
+        if isinstance(src.a, kp.Conv):
+            assert op.shift == src.shift + 26 and (op.a, op.b) == (src.a, src.b)
 
 
 def test_split_shifts_covers_every_shift_with_the_fewest_coarse_ones():

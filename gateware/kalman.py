@@ -148,7 +148,10 @@ class KalmanDatapath(wiring.Component):
                                                 "w", "zd", "dst", "dst_addr", "fine")]
         m.d.sync += [ctl[k].eq(ctl[k - 1]) for k in range(1, 6)]
         # the raw channel of a conversion is picked here, off the stage 1 adder's path
-        m.d.sync += st.raw.eq(Array(st.smp[ch] for ch in CHANNELS)[ins.raw])
+        raw = 0
+        for k, ch in enumerate(CHANNELS):
+            raw = raw | (st.smp[ch] & ins.raw[k].replicate(10))
+        m.d.sync += st.raw.eq(raw)
         return ctl
 
     def _operands(self, m, ctl, st, ra, rb, cordic, div):

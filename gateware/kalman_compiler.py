@@ -62,7 +62,7 @@ def instr_layout(addr_w=ADDR_W, pc_w=PC_W, sh_w=SH_W):
     """The microinstruction of a program whose register file has 2**addr_w words, whose ROM
     has at most 2**pc_w words and which uses at most 2**sh_w product shifts."""
     return data.StructLayout({
-        "issue": 1, "a_kind": 3, "a_addr": addr_w, "a_rate": 1, "raw": 3, "neg": 1,
+        "issue": 1, "a_kind": 3, "a_addr": addr_w, "a_rate": 1, "raw": 6, "neg": 1,
         "b_kind": 1, "b_gyro": 1, "b_addr": addr_w, "b_rate": 1, "c_addr": addr_w, "c_rate": 1,
         "dst": 2, "dst_addr": addr_w, "sh": sh_w, "sh_dt": 1, "fine": 1, "w": 2, "sub": 1, "zd": 1,
         "ctrl": 3, "target": pc_w, "cin": 2, "cabs": 1, "dstart": 1,
@@ -349,7 +349,7 @@ class _Scheduler:
         f.update(issue=1, sub=int(op.sub), zd=int(op.zero_if_degen), w=kp.WIDTHS.index(op.width))
         a = op.a
         if isinstance(a, kp.Conv):
-            f.update(a_kind=A_KINDS.index("conv"), raw=a.channel, neg=int(a.negate))
+            f.update(a_kind=A_KINDS.index("conv"), raw=1 << a.channel, neg=int(a.negate))
             self.mem(a, "a", f)
         elif isinstance(a, kp.DivOut):
             f["a_kind"] = A_KINDS.index("div")

@@ -160,7 +160,7 @@ class KalmanDatapath(wiring.Component):
         # +-(raw * 64 - off) in one adder: r - o - neg, inverted when neg (~(x - 1) = -x)
         r64, off, t = Signal(18, name="r64"), Signal(18, name="off"), Signal(18, name="conv_t")
         diff = Signal(signed(18), name="conv")
-        m.d.comb += [r64.eq(st.raw << 6), off.eq(ra[:16]), t.eq(r64 + ~off + ~ctl.neg),
+        m.d.comb += [r64.eq(st.raw << 6), off.eq(ra[:16]), t.eq((Cat(~ctl.neg, r64) + Cat(~ctl.neg, ~off))[1:]),
                      diff.eq(t ^ ctl.neg.replicate(18))]
         sc = rb[:16]
         acc_default = Array(Const(x, 16) for x in kp.ACC_SCALE_DEFAULT)[st.sens]
@@ -221,7 +221,12 @@ class KalmanDatapath(wiring.Component):
         else:
             m.d.comb += [wsel.eq(win), rsel.eq(rbit)]
         total, total_c = Signal(signed(w + 4), name="total"), Signal(signed(w + 4), name="total_c")
-        m.d.comb += total_c.eq(rd_c.data + wsel + rsel)
+        # a two-operand add with the rounding bit on both LSBs ((2c + r) + (2w + r) = 2 (c + w
+        # + r)): one carry chain whose multiplexers take C straight from the memory (a
+        # three-operand sum maps to two LUTs a bit)
+        tsum = Signal(signed(w + 5), name="tsum")
+        m.d.comb += [tsum.eq(Cat(rsel, rd_c.data).as_signed() + Cat(rsel, wsel).as_signed()),
+                     total_c.eq(tsum[1:])]
         zero = c4.take & c4.zd & st.degen       # no measurement: innovation 0, no saturation
         cw, load = len(cal.value), st.cal_we | st.load_step
         with m.If(zero | load):

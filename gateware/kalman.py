@@ -248,13 +248,13 @@ class KalmanDatapath(wiring.Component):
                      for j in range(len(widths))]
         res, fits, sign = Signal(signed(w), name="res"), Signal(name="fits"), total[-1]
         # whether the sum fits its width, from the adder's output (a register cuts the cone)
-        # (nested: the top of a narrower width is the next wider one's plus a few bits)
-        eq, tops = {}, total_c[widths[-1] - 1:]
-        eq[widths[-1]] = (tops == 0) | (tops == (1 << len(tops)) - 1)
-        for lo, hi in zip(widths[-2::-1], widths[:0:-1]):
-            t = total_c[lo - 1:hi]
-            eq[lo] = eq[hi] & ((t == 0) | (t == (1 << len(t)) - 1))
-        fits_c = Array(eq[wd] for wd in kp.WIDTHS)[c4.w]
+        # (flat, for the UP5K's timing after the carry chain: the run of bits between two
+        # widths is all sign, or the op is wider than the run's lower width)
+        runs = [total_c[widths[-1] - 1:]] + [total_c[lo - 1:hi] for lo, hi in zip(widths[-2::-1], widths[:0:-1])]
+        fits_c = 1
+        for t, lo in zip(runs, widths[::-1]):
+            wider = Array(Const(int(wd > lo), 1) for wd in kp.WIDTHS)[c4.w]
+            fits_c = fits_c & ((t == 0) | (t == (1 << len(t)) - 1) | wider)
         m.d.sync += fits.eq(fits_c | zero | load)
         for i in range(w):
             runs = [j for j, wd in enumerate(widths) if i >= wd - 1]

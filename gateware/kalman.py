@@ -247,15 +247,23 @@ class KalmanDatapath(wiring.Component):
         m.d.sync += [force[j].eq(Array(Const(int(wd <= widths[j]), 1) for wd in kp.WIDTHS)[width4])
                      for j in range(len(widths))]
         res, fits, sign = Signal(signed(w), name="res"), Signal(name="fits"), total[-1]
-        # whether the sum fits its width, from the adder's output (a register cuts the cone)
-        # (flat, for the UP5K's timing after the carry chain: the run of bits between two
-        # widths is all sign, or the op is wider than the run's lower width)
-        runs = [total_c[widths[-1] - 1:]] + [total_c[lo - 1:hi] for lo, hi in zip(widths[-2::-1], widths[:0:-1])]
-        fits_c = 1
-        for t, lo in zip(runs, widths[::-1]):
-            wider = Array(Const(int(wd > lo), 1) for wd in kp.WIDTHS)[c4.w]
-            fits_c = fits_c & ((t == 0) | (t == (1 << len(t)) - 1) | wider)
-        m.d.sync += fits.eq(fits_c | zero | load)
+        # whether the sum fits its width: each run of bits between two widths is all sign, or
+        # the op is wider than the run's lower width. The low runs are tested on the adder's
+        # output (their bits leave the carry chain early) and registered, the top two on the
+        # sum's register: either way alone made the UP5K's critical path or cost LUTs
+        def all_equal(t):
+            return (t == 0) | (t == (1 << len(t)) - 1)
+        top = len(widths) - 1
+        bounds = [(widths[j], widths[j + 1] if j < top else len(total)) for j in range(len(widths))]
+        fits_lo, fits_hi = Signal(name="fits_lo"), 1
+        low = 1
+        for j, (lo, hi) in enumerate(bounds):
+            if j < top - 1:     # (lo - 1 .. hi - 1): this run, or an op wider than lo
+                low = low & (all_equal(total_c[lo - 1:hi]) | ~Array(Const(int(wd <= lo), 1) for wd in kp.WIDTHS)[c4.w])
+            else:
+                fits_hi = fits_hi & (all_equal(total[lo - 1:hi]) | (~force[j] if j < top else 0))
+        m.d.sync += fits_lo.eq(low | zero | load)
+        m.d.comb += fits.eq(fits_lo & fits_hi)
         for i in range(w):
             runs = [j for j, wd in enumerate(widths) if i >= wd - 1]
             low_bit = Mux(fits, total[i], ~sign)

@@ -251,8 +251,8 @@ class KalmanDatapath(wiring.Component):
         # the op is wider than the run's lower width. The low runs are tested on the adder's
         # output (their bits leave the carry chain early) and registered, the top two on the
         # sum's register: either way alone made the UP5K's critical path or cost LUTs
-        def all_equal(t):
-            return (t == 0) | (t == (1 << len(t)) - 1)
+        def all_equal(t):         # (as XORs of neighbours: a shallow tree)
+            return (t[:-1] ^ t[1:]) == 0
         top = len(widths) - 1
         bounds = [(widths[j], widths[j + 1] if j < top else len(total)) for j in range(len(widths))]
         fits_lo, fits_hi = Signal(name="fits_lo"), 1

@@ -40,9 +40,8 @@ class CalibCommand(wiring.Component):
     def elaborate(self, platform):
         m = Module()
         idx = Signal(range(CAL_LEN))          # nibbles received + 1; 0: waiting for '!'
-        # no reset on the data registers: the sync reset pin then clears the CRC at '!'
-        word = Signal(32, reset_less=True)
-        crc = Signal(8, reset_less=True)
+        word = Signal(32)
+        crc = Signal(8)
         out = HeldOutput(m, self.o)
         count = lambda ctr: saturating_increment(m, ctr)     # noqa: E731
 

@@ -15,7 +15,9 @@ a status frame that finds no gap waits for the next one instead of being discard
 relay chains it after the attitude merge (its `imu` input is that merge's output). The status
 merge sees an attitude frame as IMU bytes in flight, so it relies on the attitude source
 offering a frame's bytes back to back (AttitudeSerializer keeps `o.valid` high through a
-frame): a source with a bubble inside a frame would let a status frame start in it.
+frame taken at a UART's pace, >= 160 clocks per byte; its bytes are ready within 16 clocks):
+a source with a bubble inside a frame would let a status frame start in it. A frame drained
+here may have bubbles (the serializer refills a byte in 8-16 clocks): `o` is the IMU's then.
 """
 from amaranth import Module, Signal
 from amaranth.lib import stream, wiring

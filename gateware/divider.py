@@ -34,7 +34,7 @@ class SerialDivider(wiring.Component):
         # extra low bit below both operands is the variable borrow. The subtrahend's
         # multiplexer sits in the carry chain's LUTs, the minuend stays a plain register
         # (the carry multiplexers take it as is), and the remainder has no separate load
-        # path: 70 LUT4 less than a magnitude adder of its own (docs/BENCHMARKS.md).
+        # path: no magnitude adder of its own (docs/BENCHMARKS.md, issue 12).
         s = nreg[-1]
         sub = Mux(load, (nreg >> 1).as_unsigned() ^ (~s).replicate(w), den.as_unsigned())
         borrow = load & (~s | nreg[0])

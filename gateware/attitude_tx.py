@@ -58,36 +58,38 @@ class AttitudeSerializer(wiring.Component):
         ob = Signal(8, reset_less=True)      # the byte on offer
         crc = Signal(16, reset_less=True)
         busy, have, full = Signal(), Signal(), Signal()
-        # refills of `nxt` done: 0..9 bring bytes 2..11 from `rest`; 10 only steps the CRC
-        # over byte 11; 11 and 12 bring the CRC, 13 the 'Z'
-        fills = Signal(range(ATT_LEN), init=ATT_LEN - 1)
-        bit = Signal(3)
+        # refills of `nxt` done, as a thermometer (done[k]: more than k), so that each phase
+        # is one or two flip-flops, not a counter's compare: 0..9 bring bytes 2..11 from
+        # `rest`; 10 only steps the CRC over byte 11; 11 and 12 bring the CRC, 13 the 'Z'
+        done = Signal(ATT_LEN - 1, reset_less=True)
+        bit = Signal(8, reset_less=True)     # one-hot: the bit of the byte being refilled
         m.d.comb += [self.o.valid.eq(have), self.o.payload.eq(ob), self.i.ready.eq(~busy)]
 
-        from_rest = fills < n_body - 1
-        z_bit = Const(ATT_END, 8).bit_select(~bit, 1)       # MSB first, as the others
-        with m.If(~full & (fills != ATT_LEN - 1)):          # refill `nxt`, a bit per clock
+        from_rest = ~done[n_body - 2]
+        all_done = done[-1]
+        z_bit = Cat(b & ((ATT_END >> (7 - k)) & 1) for k, b in enumerate(bit)).any()
+        with m.If(busy & ~full & ~all_done):        # refill `nxt`, a bit per clock, MSB first
             m.d.sync += [nxt.eq(Cat(Mux(from_rest, rest[-1],
-                                        Mux(fills == ATT_LEN - 2, z_bit, crc[15])), nxt[:7])),
-                         bit.eq(bit + 1)]
-            with m.If(bit == 7):
-                m.d.sync += fills.eq(fills + 1)
-                with m.If(fills != n_body - 1):
+                                        Mux(done[-2], z_bit, crc[15])), nxt[:7])),
+                         bit.eq(bit.rotate_left(1))]
+            with m.If(bit[7]):
+                m.d.sync += done.eq(Cat(1, done[:-1]))
+                with m.If(from_rest | done[n_body - 1]):    # not after the CRC-only pass
                     m.d.sync += full.eq(1)
             with m.If(from_rest):
                 m.d.sync += rest.eq(rest << 1)
             # the body's bits as they leave `nxt`: a CRC step each; then a plain shift
             # brings the CRC out
-            fb = (crc[15] ^ nxt[7]) & (fills < n_body)
+            fb = (crc[15] ^ nxt[7]) & ~done[n_body - 1]
             m.d.sync += crc.eq((crc << 1) ^ (fb.replicate(16) & 0x1021))
         with m.If(self.o.valid & self.o.ready):
             m.d.sync += have.eq(0)
-            with m.If(~full & (fills == ATT_LEN - 1)):      # that was the 'Z'
+            with m.If(~full & all_done):                    # that was the 'Z'
                 m.d.sync += busy.eq(0)
         with m.If(full & (~have | self.o.ready)):
             m.d.sync += [ob.eq(nxt), have.eq(1), full.eq(0)]
         with m.If(self.i.valid & self.i.ready):
             m.d.sync += [ob.eq(ATT_START), nxt.eq(body[0]), have.eq(1), busy.eq(1), full.eq(1),
-                         fills.eq(0), bit.eq(0), crc.eq(0xFFFF),
+                         done.eq(0), bit.eq(1), crc.eq(0xFFFF),
                          rest.eq(Cat(*reversed(body[1:])))]
         return m

@@ -27,6 +27,7 @@ from .layouts import AttitudeResult, CalibWrite, ImuSample
 __all__ = ["AttitudeResult", "CalibWrite", "KalmanDatapath", "SerialDivider"]
 
 
+
 def ctl_layout(addr_w=ADDR_W, sh_w=4, n_sh=16):
     """What travels down the MAC pipeline with an issued op (stage k reads ctl[k])."""
     return data.StructLayout({
@@ -248,9 +249,10 @@ class KalmanDatapath(wiring.Component):
                      for j in range(len(widths))]
         res, fits, sign = Signal(signed(w), name="res"), Signal(name="fits"), total[-1]
         # whether the sum fits its width: each run of bits between two widths is all sign, or
-        # the op is wider than the run's lower width. The low runs are tested on the adder's
-        # output (their bits leave the carry chain early) and registered, the top two on the
-        # sum's register: either way alone made the UP5K's critical path or cost LUTs
+        # the op is wider than the run's lower width. The lowest run is tested on the adder's
+        # output (its bits leave the carry chain early) and registered, the others on the
+        # sum's register: all on the adder's output made the UP5K's critical path, all on the
+        # sum's register cost LUTs (Abc copies the test into the result bits)
         def all_equal(t):         # (as XORs of neighbours: a shallow tree)
             return (t[:-1] ^ t[1:]) == 0
         top = len(widths) - 1
@@ -258,7 +260,7 @@ class KalmanDatapath(wiring.Component):
         fits_lo, fits_hi = Signal(name="fits_lo"), 1
         low = 1
         for j, (lo, hi) in enumerate(bounds):
-            if j < top - 1:     # (lo - 1 .. hi - 1): this run, or an op wider than lo
+            if j == 0:          # (lo - 1 .. hi - 1): this run, or an op wider than lo
                 low = low & (all_equal(total_c[lo - 1:hi]) | ~Array(Const(int(wd <= lo), 1) for wd in kp.WIDTHS)[c4.w])
             else:
                 fits_hi = fits_hi & (all_equal(total[lo - 1:hi]) | (~force[j] if j < top else 0))

@@ -161,7 +161,8 @@ class KalmanDatapath(wiring.Component):
         # +-(raw * 64 - off) in one adder: r - o - neg, inverted when neg (~(x - 1) = -x)
         r64, off, t = Signal(18, name="r64"), Signal(18, name="off"), Signal(18, name="conv_t")
         diff = Signal(signed(18), name="conv")
-        m.d.comb += [r64.eq(st.raw << 6), off.eq(ra[:16]), t.eq((Cat(~ctl.neg, r64) + Cat(~ctl.neg, ~off))[1:]),
+        m.d.comb += [r64.eq(st.raw << 6), off.eq(ra[:16]),
+                     t.eq((Cat(~ctl.neg, r64) + Cat(~ctl.neg, ~off))[1:]),
                      diff.eq(t ^ ctl.neg.replicate(18))]
         sc = rb[:16]
         acc_default = Array(Const(x, 16) for x in kp.ACC_SCALE_DEFAULT)[st.sens]
@@ -261,7 +262,8 @@ class KalmanDatapath(wiring.Component):
         low = 1
         for j, (lo, hi) in enumerate(bounds):
             if j == 0:          # (lo - 1 .. hi - 1): this run, or an op wider than lo
-                low = low & (all_equal(total_c[lo - 1:hi]) | ~Array(Const(int(wd <= lo), 1) for wd in kp.WIDTHS)[c4.w])
+                wider = ~Array(Const(int(wd <= lo), 1) for wd in kp.WIDTHS)[c4.w]
+                low = low & (all_equal(total_c[lo - 1:hi]) | wider)
             else:
                 fits_hi = fits_hi & (all_equal(total[lo - 1:hi]) | (~force[j] if j < top else 0))
         m.d.sync += fits_lo.eq(low | zero | load)

@@ -26,6 +26,7 @@ from amaranth.lib import data
 from protocol.calibration import N_REGISTERS
 
 from . import kalman_program as kp
+from .cordic import CordicVectoringPair
 
 __all__ = ["compile_program", "lower", "Compiled", "Instr", "instr_layout", "CTRL", "A_KINDS",
            "CAL_BASE", "ADDR_W", "PC_W", "SH_W",
@@ -42,9 +43,9 @@ A_KINDS = ("mem", "conv", "step", "div", "mag0", "ang0", "mag1", "ang1")
 B_KINDS = ("mem", "scale")
 PC_W = 8
 # unit latencies, from the instruction slot that starts a unit to the clock its wait ends
-# (gateware.cordic.CordicVectoringPair: accepted at slot + 1, 2 * iterations clocks;
+# (gateware.cordic.CordicVectoringPair: accepted at slot + 1, valid latency() clocks later;
 # gateware.divider.SerialDivider: started at slot + 1, done frac + 3 clocks later)
-CORDIC_DONE = 2 * kp.CORDIC_ITERATIONS + 2
+CORDIC_DONE = CordicVectoringPair.latency(kp.CORDIC_ITERATIONS) + 2
 DIV_DONE = kp.DIV_FRAC + 4
 
 SH_W = 4

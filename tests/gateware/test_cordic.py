@@ -93,4 +93,4 @@ def test_pair_bit_exact_two_vectors_at_once():
     sim.run()
     for (v0, v1), (r0, r1, cycles) in zip(pairs, out):
         assert r0 == cordic_vector(*v0) and r1 == cordic_vector(*v1)
-        assert cycles == 2 * CORDIC_ITERATIONS
+        assert cycles == CordicVectoringPair.latency(CORDIC_ITERATIONS)

@@ -20,11 +20,11 @@ def cordic_gain(iterations):
 
 
 class CordicVectoring(wiring.Component):
-    """Rotates (x, y), x >= 0, onto the x axis.
+    """Rotates (|x|, y) onto the x axis.
 
-    Input `i`: payload {x, y}, `width`-bit signed (x must be >= 0; then |atan2| < 90 deg and
-    the iteration converges). Output `o`: {magnitude: cordic_gain * |(x, y)| rounded to the
-    input's LSB, angle: atan2(y, x) in binary angle units, 2**angle_bits = one turn}.
+    Input `i`: payload {x, y}, `width`-bit signed; x is taken as |x| (then |atan2| < 90 deg
+    and the iteration converges). Output `o`: {magnitude: cordic_gain * |(x, y)| rounded to
+    the input's LSB, angle: atan2(y, |x|) in binary angle units, 2**angle_bits = one turn}.
     Internally `guard` extra fraction bits and 2 growth bits; shifts are arithmetic (floor),
     as in gateware.kalman_model.cordic_vector. One result per iterations + 2 clocks.
     """
@@ -76,7 +76,7 @@ class CordicVectoring(wiring.Component):
         with m.If(self.o.valid & self.o.ready):
             m.d.sync += self.o.valid.eq(0)
         with m.If(self.i.valid & self.i.ready):
-            m.d.sync += [x.eq(self.i.payload.x << self.guard), y.eq(self.i.payload.y << self.guard),
+            m.d.sync += [x.eq(abs(self.i.payload.x) << self.guard), y.eq(self.i.payload.y << self.guard),
                          z.eq(0), n.eq(0), busy.eq(1)]
         with m.Elif(busy):
             # y < 0: rotate up (x -= y >> 2n, y = 2 (y + x), z -= atan), else down; the
@@ -96,34 +96,36 @@ class CordicVectoring(wiring.Component):
 class CordicVectoringPair(wiring.Component):
     """Two independent vectoring CORDICs sharing one set of adders and one shift pipeline.
 
-    Same arithmetic, bit for bit, as `CordicVectoring` on each vector. The two vectors take
-    turns: each clock the y/z adders run one vector's iteration and the x adder the other's.
-    x's correction y' >> 2n is needed two iterations after y' is made, so the shifter is a
-    pipeline of one 2:1 level per register (an abc-friendly cone): y' is folded to
-    y' ^ sign (>= 0, so every shift fills with zeros and ~(y' >> k) = (y' ^ -1) >> k), shifted
-    by 2 (n bit 0) behind the y adder, by 4 and by 8 in two more registers, and by 16 inside
-    the x adder's LUTs; n >= 16 shifts everything out (docs/kalman.md, CORDIC), so those
-    iterations only add the sign as carry, as the model's floor does. Inputs are held in
-    registers that are zero except when they are injected, OR-ed into the y adder's operand
-    and into the last shift register, through an "iteration -1" whose other operands are
-    reset: no load multiplexers. The magnitude's rounding half is added in the last
-    iteration (x is no longer read), so magnitude = x >> guard with no adder.
+    Same arithmetic, bit for bit, as `CordicVectoring` (and the model's cordic_vector) on
+    each vector. The vectors take turns: each clock the y and z adders run one vector's
+    iteration and the x adder the other's. x's correction d (y' >> 2n) is needed only two
+    iterations after y' is made, so the shifter is a pipeline with one 2:1 level per
+    register (cones that Yosys's xc2vp mapping keeps at one LUT4 per bit): y' is folded to
+    y' ^ sign (>= 0, so shifts fill with zeros, and ~(y' >> k) = (~y') >> k), shifted by 2
+    (bit 0 of n) behind the y adder, by 4 and by 8 in two more registers and by 16 inside
+    the x adder's LUTs; n >= 16 shifts all of y' out (docs/kalman.md, CORDIC), so those
+    iterations add only the sign as carry, as the model's floor does. The inputs wait in
+    registers that are zero except when they are injected (OR-ed into the y adder's operand
+    and into the second shift register, x's sign folded in by the third one: x is taken as
+    |x|) through an "iteration -1" whose other operands are reset: no load multiplexers.
+    The magnitude's rounding half enters in the last iteration, after x's last use, so
+    magnitude = x >> guard needs no adder.
 
     Input `i`: {x, y}, two transfers per pass (vector 0, then vector 1, which starts it);
     output `o`: {magnitude0, angle0, magnitude1, angle1} and `raw0`, `raw1` = magnitude *
-    2**guard (an operand the datapath's MAC rounds by `guard` to the magnitude), valid
-    `latency(iterations)` clocks after vector 1's transfer.
+    2**guard (the operand the datapath's MAC rounds by `guard` back to the magnitude), valid
+    `latency(iterations)` clocks after vector 1's transfer, held until taken.
     """
 
     @staticmethod
     def latency(iterations):
-        """Clocks from the accepting edge of vector 1 to the first clock of a valid output."""
+        """Clocks from the edge that takes vector 1 to the first clock of a valid output."""
         return 2 * iterations + 3
 
     @staticmethod
     def levels(width, iterations, guard):
-        """Shift levels (level k shifts by 2**(k+1) on bit k of n): enough for n < 2**levels;
-        a larger n shifts all of the |y'| < 2**(width + guard + 2) bits out."""
+        """Shift levels (level k shifts by 2**(k+1) on bit k of n): enough for n < 2**levels
+        and no more than a larger n needs to shift all of |y'| < 2**(width + guard + 2) out."""
         yw = width + guard + 3
         full = next(k for k in range(yw) if 2 ** (k + 1) >= yw - 1)
         return min(full, (iterations - 1).bit_length())
@@ -149,7 +151,7 @@ class CordicVectoringPair(wiring.Component):
         yw = xw + 1
         nl = self.levels(self.width, it, g)
         masked = it - 1 >= 2 ** nl       # the last iterations' corrections are 0 (+ carry)
-        # level k in the stage: P1 (behind the y adder) 0, P2 1, P3 2.., the x adder the last
+        # the levels of each stage: P1 (behind the y adder), P2, P3, the x adder
         stage = [[], [], [], []]
         for k in range(nl):
             stage[0 if k == 0 else 3 if k == nl - 1 else min(k, 2)].append(k)
@@ -167,22 +169,30 @@ class CordicVectoringPair(wiring.Component):
                 v = Mux(sel[k], v >> (2 << k), v)
             return v
 
-        # data words need no power-on reset (each pass resets what it reads), which leaves
-        # the flip-flops' reset pin to the pass's own resets
-        x1, x2 = Signal(signed(xw), name="x1", reset_less=True), Signal(signed(xw), name="x2", reset_less=True)
-        y1, y2 = Signal(signed(yw), name="y1", reset_less=True), Signal(signed(yw), name="y2", reset_less=True)
-        z1, z2 = Signal(signed(ab), name="z1", reset_less=True), Signal(signed(ab), name="z2", reset_less=True)
-        p = [Signal(xw, name=f"p{k}", reset_less=True) for k in (1, 2, 3)]      # (y' ^ sign) >> part of 2n
-        sg = [Signal(name=f"sign{k}", reset_less=True) for k in (1, 2, 3)]      # its sign: the x adder's carry
-        dy = Signal(reset_less=True)                    # sign of y2: the y and z adders' direction
-        hx0, hx1 = Signal(signed(xw), name="hx0", reset_less=True), Signal(signed(xw), name="hx1", reset_less=True)
-        hy0, hy1 = Signal(signed(yw), name="hy0", reset_less=True), Signal(signed(yw), name="hy1", reset_less=True)
-        last = 2 * it + 2
-        c = Signal(range(last + 1))      # tau + 2, tau = clocks from iteration 0 of vector 0
-        busy, second = Signal(), Signal()
-        n = [Signal(max(nl, 1), name=f"n{k}", reset_less=True) for k in range(4)]   # n + 1 of each stage's word
+        def word(shape, name):
+            # data words need no power-on reset (a pass resets what it reads), which leaves
+            # the flip-flops' reset pin to the pass's own resets
+            return Signal(shape, name=name, reset_less=True)
 
-        # the atan ROM, read one clock ahead: the y adder at c runs iteration (c - 2) >> 1
+        # the vectors' words rotate: each adder writes *1, *2 takes *1 (the other vector's)
+        x1, x2 = word(signed(xw), "x1"), word(signed(xw), "x2")
+        y1, y2 = word(signed(yw), "y1"), word(signed(yw), "y2")
+        z1, z2 = word(signed(ab), "z1"), word(signed(ab), "z2")
+        p = [word(xw, f"p{k}") for k in (1, 2, 3)]       # (y' ^ sign) >> part of 2n
+        sg = [word(1, f"sign{k}") for k in (1, 2, 3)]    # that sign: the x adder's carry
+        dy = word(1, "dy")                               # y2's sign: the y/z adders' direction
+        hx = word(signed(xw), "hx")                      # x << guard of the last transfer
+        hy0, hy1 = word(signed(yw), "hy0"), word(signed(yw), "hy1")   # y << (guard - 1)
+        n = [word(max(nl, 1), f"n{k}") for k in range(4)]   # n + 1 of each stage's word
+        last = 2 * it + 2
+        c = Signal(range(last + 1))      # clocks since the clock after vector 1's transfer
+        busy, second = Signal(), Signal()
+
+        # c = tau + 2, tau counted from vector 0's iteration 0 in the y adder; vector v's
+        # iteration i is in the y adder at tau = 2i + v, in P1, P2, P3 one, two, three clocks
+        # later and in the x adder at tau = 2i + v + 3 (making x_(i+2)); x_0 and y'_0 are
+        # made by iteration -1: x injected into P2 at tau = -3 + v, y into the y adder at
+        # tau = -2 + v. The atan ROM is read one clock ahead, at the address c.
         rom_init = [self.table[(a - 1) >> 1] if 1 <= a <= 2 * it else 0 for a in range(last + 1)]
         m.submodules.atan = rom = Memory(shape=signed(ab), depth=last + 1, init=rom_init,
                                          attrs={"ram_style": "block", "rom_style": "block"})
@@ -191,7 +201,7 @@ class CordicVectoringPair(wiring.Component):
 
         load = self.i.valid & self.i.ready
         go = load & second
-        inj = busy & (c >> 1 == 0)       # c = 0, 1: vector 0's and vector 1's iteration -1
+        inj = busy & (c >> 1 == 0)       # tau = -2, -1: iteration -1 in the y adder and P3
         c0 = busy & (c == 0)
         m.d.comb += self.i.ready.eq(~busy & ~self.o.valid)
         with m.If(self.o.valid & self.o.ready):
@@ -205,20 +215,29 @@ class CordicVectoringPair(wiring.Component):
             with m.If(c == last):
                 m.d.sync += [busy.eq(0), c.eq(0), self.o.valid.eq(1)]
 
-        # inputs: hx1/hy1 take each transfer, hx0/hy0 the previous one; after vector 1 they
-        # hand vector 0, then vector 1, then zeros to the injection points
+        # inputs: hx takes each transfer (vector 0 is in it at vector 1's transfer, vector 1
+        # the clock after), hy1 too and hy0 the one before; then zeros
         pl = self.i.payload
         with m.If(c0):
-            m.d.sync += [hx1.eq(0), hy1.eq(0)]
+            m.d.sync += hy1.eq(0)
         with m.Elif(load):
-            m.d.sync += [hx1.eq(pl.x << g), hy1.eq(pl.y << (g - 1))]
+            m.d.sync += hy1.eq(pl.y << (g - 1))
         with m.If(load | inj):
             m.d.sync += hy0.eq(hy1)
-        rnd = busy & ((c == 2 * it - 1) | (c == 2 * it)) if masked else Const(0)
-        with m.If(rnd):                  # the magnitude's rounding half, in the last x add
-            m.d.sync += hx0.eq(1 << (g - 1))
-        with m.Elif(load | inj | (busy & (c == 2 * it + 1))):
-            m.d.sync += hx0.eq(hx1)
+        # the magnitude's rounding half, for the last x add, shifted by the levels after P2
+        rb = g - 1 + sum(2 << k for k in stage[2] + stage[3] if (it - 1) >> k & 1)
+        rounded = masked and rb < xw     # else the outputs round with adders
+        rb = min(rb, xw - 1)
+        hlo, hbit, hhi = word(rb, "hx_lo"), word(1, "hx_round"), word(xw - rb - 1, "hx_hi")
+        m.d.comb += hx.eq(Cat(hlo, hbit, hhi))
+        with m.If(c0):
+            m.d.sync += [hlo.eq(0), hhi.eq(0)]
+        with m.Elif(load):
+            m.d.sync += Cat(hlo, hbit, hhi).eq(pl.x << g)
+        with m.If(busy & (c == 2 * it - 2) if rounded else Const(0)):
+            m.d.sync += hbit.eq(1)
+        with m.Elif(c0):
+            m.d.sync += hbit.eq(0)
 
         # the y and z adders: y' = 2 (y' - d x), z += d atan (d = +1 for y' >= 0)
         xe = Signal(signed(yw))
@@ -242,18 +261,16 @@ class CordicVectoringPair(wiring.Component):
         with m.If(inj):
             m.d.sync += z1.eq(0)
 
-        # the shift pipeline and the x adder: x += d (y' >> 2n)
+        # the shift pipeline and the x adder: x += d (y' >> 2n); an injected x's sign xs
+        # makes x_0 = (x ^ xs) + xs = |x|
         fold = (ynew ^ s.replicate(yw))[:xw]
+        xs = inj & p[1][-1]
         m.d.sync += [p[0].eq(shift(fold, stage[0], n[0])), sg[0].eq(s),
-                     p[1].eq(shift(p[0], stage[1], n[1])), sg[1].eq(sg[0]),
-                     p[2].eq(shift(p[1], stage[2], n[2]) | hx0), sg[2].eq(sg[1])]
-        mask = c >= 2 ** (nl + 1) if masked else Const(0)
-        with m.If(~busy | mask):
+                     p[1].eq(shift(p[0], stage[1], n[1]) | hx), sg[1].eq(sg[0]),
+                     p[2].eq(shift(p[1], stage[2], n[2]) ^ xs.replicate(xw)),
+                     sg[2].eq(Mux(inj, xs, sg[1]))]
+        with m.If(~busy | (c >= 2 ** (nl + 1) if masked else Const(0))):
             m.d.sync += p[0].eq(0)
-        with m.If(~busy):
-            m.d.sync += p[1].eq(0)
-        with m.If(inj):
-            m.d.sync += sg[2].eq(0)
         xb = Signal(xw)
         m.d.comb += xb.eq(shift(p[2], stage[3], n[3]))
         xn = add(x2, xb, sg[2], xw)
@@ -265,7 +282,7 @@ class CordicVectoringPair(wiring.Component):
             m.d.sync += x1.eq(xn)
 
         q = self.o.payload
-        if masked:
+        if rounded:
             mag0, mag1 = x2[g:], x1[g:]
         else:
             rh = 1 << (g - 1)

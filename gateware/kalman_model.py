@@ -45,9 +45,9 @@ def wrap(v, width):
 
 
 def cordic_vector(x, y, iterations=CORDIC_ITERATIONS, guard=CORDIC_GUARD, table=ATAN_TABLE):
-    """Vectoring CORDIC on x >= 0: (CORDIC_GAIN * |(x, y)| rounded, atan2(y, x) in BAM).
+    """Vectoring CORDIC on (|x|, y): (CORDIC_GAIN * |(x, y)| rounded, atan2(y, |x|) in BAM).
     y holds the residual times 2**i, so only x is shifted (by 2i) and y never truncates."""
-    x <<= guard
+    x = abs(x) << guard
     y <<= guard
     z = 0
     for i in range(iterations):

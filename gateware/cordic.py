@@ -103,11 +103,11 @@ class CordicVectoringPair(wiring.Component):
     register (cones that Yosys's xc2vp mapping keeps at one LUT4 per bit): y' is folded to
     y' ^ sign (>= 0, so shifts fill with zeros, and ~(y' >> k) = (~y') >> k), shifted by 2
     (bit 0 of n) behind the y adder, by 4 and by 8 in two more registers and by 16 inside
-    the x adder's LUTs; n >= 16 shifts all of y' out (docs/kalman.md, CORDIC), so those
-    iterations add only the sign as carry, as the model's floor does. The inputs wait in
-    registers that are zero except when they are injected (OR-ed into the y adder's operand
-    and into the second shift register, x's sign folded in by the third one: x is taken as
-    |x|) through an "iteration -1" whose other operands are reset: no load multiplexers.
+    the x adder's LUTs (default parameters); n >= 16 shifts all of y' out (docs/kalman.md,
+    CORDIC), so those iterations add only the sign as carry, as the model's floor does. The
+    inputs wait in registers OR-ed into the y adder's operand and into the second shift
+    register (x's sign is folded in by the third one: x is taken as |x|); during a pass they
+    are zero except in an "iteration -1" whose other operands are reset: no load multiplexers.
     The magnitude's rounding half enters in the last iteration, after x's last use, so
     magnitude = x >> guard needs no adder.
 

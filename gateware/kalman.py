@@ -164,12 +164,10 @@ class KalmanDatapath(wiring.Component):
         m.d.comb += a.eq(_mux_tree(ctl.a_kind, [A_KINDS[k if k in used else used[0]]
                                                 for k in range(len(A_KINDS))], src.get))
         m.d.sync += [st.ma.eq(a), st.mb.eq(Mux(ctl.b_kind, scale, rb))]
-        cw = kp.CORDIC_WIDTH
-        neg = ctl.cabs & ra[cw - 1]             # |x|: one carry chain, (x ^ s) + s
-        xa = Signal(signed(cw))
-        m.d.comb += xa.eq((ra[:cw] ^ neg.replicate(cw)) + neg)
+        # the CORDIC takes x as |x| itself, so an Abs operand (ctl.cabs) needs nothing here:
+        # |wrap(x)| = |wrap(|x|)|, the model's wrap to CORDIC_WIDTH then abs
         m.d.comb += [cordic.i.valid.eq(ctl.cin != CIN["none"]),
-                     cordic.i.payload.x.eq(xa), cordic.i.payload.y.eq(rb),
+                     cordic.i.payload.x.eq(ra[:kp.CORDIC_WIDTH]), cordic.i.payload.y.eq(rb),
                      div.start.eq(ctl.dstart), div.num.eq(ra), div.den.eq(rb)]
 
     def _mac(self, m, ctl, st, rd_c):

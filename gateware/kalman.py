@@ -32,7 +32,7 @@ def ctl_layout(addr_w=ADDR_W, sh_w=4, n_sh=16):
     """What travels down the MAC pipeline with an issued op (stage k reads ctl[k])."""
     return data.StructLayout({
         "take": 1, "a_kind": 3, "a_hot": len(A_KINDS), "neg": 1, "b_kind": 1, "b_gyro": 1,
-        "cin": 2, "cabs": 1, "dstart": 1, "c_addr": addr_w, "sh": sh_w, "sub": 1, "w": 2, "zd": 1,
+        "cin": 2, "dstart": 1, "c_addr": addr_w, "sh": sh_w, "sub": 1, "w": 2, "zd": 1,
         "dst": 2, "dst_addr": addr_w, "sh_hot": n_sh, "fine": 1,
     })
 
@@ -145,7 +145,7 @@ class KalmanDatapath(wiring.Component):
                      c0.sh.eq(ins.sh + (ins.sh_dt & dt_x) if self.compiled.dt_shift else ins.sh),
                      # a quotient is read as its magnitude; its sign flips the op's +-
                      c0.sub.eq(ins.sub ^ ((ins.a_kind == A_KINDS.index("div")) & div.negative))]
-        m.d.comb += [c0[f].eq(ins[f]) for f in ("a_kind", "neg", "b_kind", "b_gyro", "cabs",
+        m.d.comb += [c0[f].eq(ins[f]) for f in ("a_kind", "neg", "b_kind", "b_gyro",
                                                 "w", "zd", "dst", "dst_addr", "fine")]
         m.d.sync += [ctl[k].eq(ctl[k - 1]) for k in range(1, 6)]
         # the raw channel of a conversion is picked here, off the stage 1 adder's path
@@ -180,7 +180,7 @@ class KalmanDatapath(wiring.Component):
             acc = acc | (v & ctl.a_hot[k].replicate(kp.MUL_W))
         m.d.comb += a.eq(acc)
         m.d.sync += [st.ma.eq(a), st.mb.eq(Mux(ctl.b_kind, scale << self.compiled.scale_lsb, rb))]
-        # the CORDIC takes x as |x| itself, so an Abs operand (ctl.cabs) needs nothing here:
+        # the CORDIC takes x as |x| itself, so an Abs operand needs nothing here (no field):
         # |wrap(x)| = |wrap(|x|)|, the model's wrap to CORDIC_WIDTH then abs
         m.d.comb += [cordic.i.valid.eq(ctl.cin != CIN["none"]),
                      cordic.i.payload.x.eq(ra[:kp.CORDIC_WIDTH]), cordic.i.payload.y.eq(rb),

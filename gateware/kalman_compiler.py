@@ -66,7 +66,7 @@ def instr_layout(addr_w=ADDR_W, pc_w=PC_W, sh_w=SH_W):
         "issue": 1, "a_kind": 3, "a_addr": addr_w, "a_rate": 1, "raw": 6, "neg": 1,
         "b_kind": 1, "b_gyro": 1, "b_addr": addr_w, "b_rate": 1, "c_addr": addr_w, "c_rate": 1,
         "dst": 2, "dst_addr": addr_w, "sh": sh_w, "sh_dt": 1, "fine": 1, "w": 2, "sub": 1, "zd": 1,
-        "ctrl": 3, "target": pc_w, "cin": 2, "cabs": 1, "dstart": 1,
+        "ctrl": 3, "target": pc_w, "cin": 2, "dstart": 1,
     })
 
 
@@ -389,7 +389,7 @@ class _Scheduler:
                  self.ready(op.x1) - 1, self.ready(op.y1) - 1)
         for s, x, y, cin in ((s1, op.x0, op.y0, "first"), (s1 + 1, op.x1, op.y1, "go")):
             f = self.slot(s)
-            f.update(cin=CIN[cin], cabs=int(isinstance(x, kp.Abs)))
+            f["cin"] = CIN[cin]             # (an Abs x: the CORDIC takes |x| itself)
             self.mem(x, "a", f)
             self.mem(y, "b", f)
         self.go, self.cordic = s1 + 1, "running"

@@ -20,7 +20,6 @@ import math
 import os
 import re
 import shutil
-import subprocess
 import sys
 import time
 from pathlib import Path
@@ -37,6 +36,7 @@ __all__ = ["BOARDS", "BuildError", "platform_for", "board_config", "build_board"
 BOARDS = ("xupv2p", "icebreaker")
 BOARD_TOP_NAME = "imu_relay_board"
 ICE40_TIMING_MHZ = 40.0     # the Fmax target; place and route is constrained to it
+ROUTE_SEEDS = (None, 2, 3, 4)   # nextpnr placement seeds tried in turn when the router stalls
 
 
 class BuildError(RuntimeError):
@@ -106,11 +106,7 @@ def build_board(name, config=None, out_dir=None, *, timing_mhz=ICE40_TIMING_MHZ,
             if name == "xupv2p" else {}
         return {**summary, "files": files, **extra}
     _tool_env()
-    try:
-        plan.execute_local(str(out_dir))
-    except subprocess.CalledProcessError as e:
-        raise BuildError(f"iCE40 build failed (exit {e.returncode}); see {out_dir}/{n}.rpt and "
-                         f"{out_dir}/{n}.tim") from None
+    route_seed = _run_routed(name, config, n, out_dir, overrides, plan)
     files = [f"{n}.json", f"{n}.asc", f"{n}.bin", f"{n}.tim"]
     _require_outputs(out_dir, files, start)
     report = parse_nextpnr_log((out_dir / f"{n}.tim").read_text())
@@ -119,7 +115,35 @@ def build_board(name, config=None, out_dir=None, *, timing_mhz=ICE40_TIMING_MHZ,
     if worst < board_mhz:
         raise BuildError(f"Fmax {worst:.2f} MHz is below the board clock {board_mhz:g} MHz")
     return {**summary, "files": files, "bitstream": str(out_dir / f"{n}.bin"),
-            "board_clock_mhz": board_mhz, "timing_target_mhz": timing_mhz, **report}
+            "board_clock_mhz": board_mhz, "timing_target_mhz": timing_mhz,
+            "route_seed": route_seed, **report}
+
+
+def _run_routed(name, config, n, out_dir, overrides, plan):
+    """Run the iCE40 plan; when nextpnr's router stalls (boards.pnr_watch), run it again with
+    the next placement seed of ROUTE_SEEDS. Returns the seed that routed (None: nextpnr's
+    default)."""
+    from .pnr_watch import run_watched
+    from .top import BoardTop
+    log = out_dir / f"{n}.tim"
+    for seed in ROUTE_SEEDS:
+        if seed is not None:
+            print(f"boards.build: nextpnr's router stalled; placing again with --seed {seed}",
+                  file=sys.stderr)
+            opts = {**overrides, "nextpnr_opts": f"{overrides.get('nextpnr_opts', '')} --seed {seed}"}
+            # a platform prepares one design once: a fresh one for the new plan
+            plan = platform_for(name).build(BoardTop(config), name=n, do_build=False, **opts)
+        build_dir = plan.extract(str(out_dir))
+        log.unlink(missing_ok=True)     # this build's own log, from the stalled run
+        status = run_watched(["sh", f"{plan.script}.sh"], build_dir, log)
+        if status is None:
+            continue
+        if status:
+            raise BuildError(f"iCE40 build failed (exit {status}); see {out_dir}/{n}.rpt and "
+                             f"{out_dir}/{n}.tim")
+        return seed
+    raise BuildError(f"nextpnr's router stalled with every placement seed tried "
+                     f"({', '.join(str(s or 'default') for s in ROUTE_SEEDS)}); see {log}")
 
 
 def _tool_env():
@@ -227,6 +251,8 @@ def main(argv=None):
 
 def _print_board(summary):
     print(f"{summary['board']}: wrote {', '.join(summary['files'])} in {summary['out_dir']}")
+    if summary.get("route_seed") is not None:
+        print(f"  routed with nextpnr --seed {summary['route_seed']} (the default seed stalled)")
     for clk, f in summary.get("fmax", {}).items():
         print(f"  Fmax {clk}: {f['fmax_mhz']:.2f} MHz "
               f"({'PASS' if f['pass'] else 'FAIL'} at {f['constraint_mhz']:.2f} MHz)")

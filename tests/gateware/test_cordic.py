@@ -79,15 +79,7 @@ def run_pair(dut, pairs, gap=0, hold=0):
             ctx.set(dut.i.valid, 0)
             for _ in range(gap):
                 await ctx.tick()
-            ctx.set(dut.i.valid, 1)
-            ctx.set(dut.i.payload, {"x": x1, "y": y1})
-            await ctx.tick().until(dut.i.ready)
-            ctx.set(dut.i.valid, 0)
-            cycles = 0
-            while not ctx.get(dut.o.valid):
-                await ctx.tick()
-                cycles += 1
-            first = ctx.get(dut.o.payload)
+            first, cycles = await transact(ctx, dut, {"x": x1, "y": y1})
             for _ in range(hold):
                 await ctx.tick()
                 assert ctx.get(dut.o.valid) and not ctx.get(dut.i.ready)

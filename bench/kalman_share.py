@@ -1,6 +1,6 @@
 """The Kalman build's share of the relay on xc2vp (issue 12's size target), in one run.
 
-    python -m bench.kalman_share [--programs seed,gkf] [--out build/kalman_share] [--hier] [--json]
+    python -m bench.kalman_share [--programs seed,gkf] [--out build/kalman_share] [--hier] [--json] [--force]
 
 Emits the relay without the datapath and with each program (gateware.build, default relay
 options), runs Yosys `synth_xilinx -flatten -family xc2vp` on each (checking each netlist was
@@ -18,6 +18,7 @@ import sys
 
 from gateware.build import build_top, emit_verilog
 from gateware.config import RelayConfig
+from protocol.attitude import PROGRAMS
 
 TOP = "imu_relay"
 
@@ -64,15 +65,26 @@ def measure(name, config, out, hier=False):
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(prog="python -m bench.kalman_share", description=__doc__.split("\n")[0])
+    ap = argparse.ArgumentParser(prog="python -m bench.kalman_share",
+                                 description=__doc__.split("\n")[0])
     ap.add_argument("--programs", default="seed,gkf", help="comma-separated datapath programs")
     ap.add_argument("--out", default="build/kalman_share", type=pathlib.Path)
     ap.add_argument("--hier", action="store_true", help="also per-module LUT4 (hierarchical run)")
     ap.add_argument("--json", action="store_true")
+    ap.add_argument("--force", action="store_true", help="replace the files of an earlier run in --out")
     args = ap.parse_args(argv)
+    programs = [p for p in args.programs.split(",") if p]
+    bad = [p for p in programs if p not in PROGRAMS]
+    if bad:
+        ap.error(f"--programs: no datapath program {bad[0]!r} (choose from {', '.join(PROGRAMS)})")
+    if args.out.exists() and not args.out.is_dir():
+        ap.error(f"--out {args.out}: not a directory")
+    earlier = [p for n in ["plain", *programs] for p in args.out.glob(f"{n}.*")]
+    if earlier and not args.force:
+        ap.error(f"--out {args.out} holds an earlier run ({earlier[0].name}); give --force to replace it")
     args.out.mkdir(parents=True, exist_ok=True)
     res = {"plain": measure("plain", RelayConfig(), args.out, args.hier)}
-    for p in filter(None, args.programs.split(",")):
+    for p in programs:
         res[p] = measure(p, RelayConfig(kalman=True, kalman_program=p), args.out, args.hier)
     base = res["plain"]
     for p, r in res.items():
@@ -82,10 +94,12 @@ def main(argv=None):
         print(json.dumps(res, indent=1))
         return 0
     for p, r in res.items():
-        line = f"{p:10s} LUT4 {r['lut4']:5d}  FF {r['ff']:5d}  MULT18X18 {r['mult18x18']}  RAMB16 {r['ramb16']}  MUXF {r['muxf']}"
+        line = (f"{p:10s} LUT4 {r['lut4']:5d}  FF {r['ff']:5d}  MULT18X18 {r['mult18x18']}  "
+                f"RAMB16 {r['ramb16']}  MUXF {r['muxf']}")
         if "share" in r:
             s = r["share"]
-            line += f"   share: LUT4 {s['lut4']}  FF {s['ff']}  MULT18X18 {s['mult18x18']}  RAMB16 {s['ramb16']}"
+            line += (f"   share: LUT4 {s['lut4']}  FF {s['ff']}  MULT18X18 {s['mult18x18']}  "
+                     f"RAMB16 {s['ramb16']}")
         print(line)
         for k, n in r.get("modules", {}).items():
             print(f"    {n:5d}  {k}")

@@ -12,7 +12,8 @@ HEAD = ("Info: Routing 11461 arcs.\n"
 
 
 def _line(it, remaining):
-    return f"Info: {it:10d} | {it // 2:8d} {it // 2:10d} | 1000    0 | {remaining:9d}|       0.18      25.24|\n"
+    return (f"Info: {it:10d} | {it // 2:8d} {it // 2:10d} | 1000    0 | {remaining:9d}|"
+            "       0.18      25.24|\n")
 
 
 def _log(points):

@@ -20,8 +20,7 @@ from protocol import CHANNELS, COUNTER_MODULO
 from . import kalman_program as kp
 from .cordic import CordicVectoringPair
 from .divider import SerialDivider
-from .kalman_compiler import (A_KINDS, ADDR_W, CAL_BASE, CIN, CTRL, DST, PC_W,  # noqa: F401
-                              STEP_KEY, Instr, compile_program)
+from .kalman_compiler import A_KINDS, ADDR_W, CAL_BASE, CIN, CTRL, DST, STEP_KEY, compile_program
 from .layouts import AttitudeResult, CalibWrite, ImuSample
 
 __all__ = ["AttitudeResult", "CalibWrite", "KalmanDatapath", "SerialDivider"]
@@ -31,13 +30,10 @@ __all__ = ["AttitudeResult", "CalibWrite", "KalmanDatapath", "SerialDivider"]
 def ctl_layout(addr_w=ADDR_W, sh_w=4, n_sh=16):
     """What travels down the MAC pipeline with an issued op (stage k reads ctl[k])."""
     return data.StructLayout({
-        "take": 1, "a_kind": 3, "a_hot": len(A_KINDS), "neg": 1, "b_kind": 1, "b_gyro": 1,
+        "take": 1, "a_hot": len(A_KINDS), "neg": 1, "b_kind": 1, "b_gyro": 1,
         "cin": 2, "dstart": 1, "c_addr": addr_w, "sh": sh_w, "sub": 1, "w": 2, "zd": 1,
         "dst": 2, "dst_addr": addr_w, "sh_hot": n_sh, "fine": 1,
     })
-
-
-Ctl = ctl_layout()
 
 
 class KalmanDatapath(wiring.Component):
@@ -145,7 +141,7 @@ class KalmanDatapath(wiring.Component):
                      c0.sh.eq(ins.sh + (ins.sh_dt & dt_x) if self.compiled.dt_shift else ins.sh),
                      # a quotient is read as its magnitude; its sign flips the op's +-
                      c0.sub.eq(ins.sub ^ ((ins.a_kind == A_KINDS.index("div")) & div.negative))]
-        m.d.comb += [c0[f].eq(ins[f]) for f in ("a_kind", "neg", "b_kind", "b_gyro",
+        m.d.comb += [c0[f].eq(ins[f]) for f in ("neg", "b_kind", "b_gyro",
                                                 "w", "zd", "dst", "dst_addr", "fine")]
         m.d.sync += [ctl[k].eq(ctl[k - 1]) for k in range(1, 6)]
         # the raw channel of a conversion is picked here, off the stage 1 adder's path
@@ -173,12 +169,8 @@ class KalmanDatapath(wiring.Component):
                    ang0=q.angle0, mag1=q.raw1, ang1=q.angle1)
         a = Signal(signed(kp.MUL_W))
         # AND-OR on the op's one-hot source (decoded at issue): fewer LUTs than a mux tree
-        acc = 0
-        for k in self.compiled.a_kinds:
-            v = Signal(signed(kp.MUL_W), name=f"a_{A_KINDS[k]}")
-            m.d.comb += v.eq(src[A_KINDS[k]])
-            acc = acc | (v & ctl.a_hot[k].replicate(kp.MUL_W))
-        m.d.comb += a.eq(acc)
+        m.d.comb += a.eq(_one_hot_select(m, [(ctl.a_hot[k], src[A_KINDS[k]], f"a_{A_KINDS[k]}")
+                                             for k in self.compiled.a_kinds], kp.MUL_W))
         m.d.sync += [st.ma.eq(a), st.mb.eq(Mux(ctl.b_kind, scale << self.compiled.scale_lsb, rb))]
         # the CORDIC takes x as |x| itself, so an Abs operand needs nothing here (no field):
         # |wrap(x)| = |wrap(|x|)|, the model's wrap to CORDIC_WIDTH then abs
@@ -201,13 +193,9 @@ class KalmanDatapath(wiring.Component):
         sub3 = ctl[3].sub
         win_c, win = Signal(signed(ww + d), name="win_c"), Signal(signed(ww + d), name="win")
         rbit_c, rbit = Signal(name="rbit_c"), Signal(name="rbit")
-        wacc, racc = 0, 0               # AND-OR on the one-hot shift, as the A multiplexer
-        for idx, sh in enumerate(self.compiled.shifts):
-            v = Signal(signed(ww + d), name=f"win{sh}")
-            m.d.comb += v.eq(prod[sh:].as_signed())
-            wacc = wacc | (v & ctl[3].sh_hot[idx].replicate(ww + d))
-            if sh:
-                racc = racc | (prod[sh - 1] & ctl[3].sh_hot[idx])
+        hot = [(ctl[3].sh_hot[idx], sh) for idx, sh in enumerate(self.compiled.shifts)]
+        wacc = _one_hot_select(m, [(h, prod[sh:].as_signed(), f"win{sh}") for h, sh in hot], ww + d)
+        racc = _one_hot_select(m, [(h, prod[sh - 1], None) for h, sh in hot if sh], 1)
         m.d.comb += [win_c.eq(wacc ^ sub3.replicate(ww + d)), rbit_c.eq(racc ^ sub3)]
         m.d.sync += [win.eq(win_c), rbit.eq(rbit_c)]
         m.d.comb += rd_c.addr.eq(ctl[3].c_addr)
@@ -306,6 +294,20 @@ class KalmanDatapath(wiring.Component):
         ]
         with m.If(self.o.valid & self.o.ready):
             m.d.sync += [st.satf.eq(0), st.calf.eq(0)]
+
+
+def _one_hot_select(m, choices, width):
+    """OR of value & hot over (hot, value, name) choices: a multiplexer on a one-hot select
+    as AND-OR (fewer LUTs than a tree under Yosys's xc2vp mapping); a name gives the value its
+    own signal."""
+    acc = 0
+    for hot, value, name in choices:
+        if name:
+            v = Signal(signed(width), name=name)
+            m.d.comb += v.eq(value)
+            value = v
+        acc = acc | (value & hot.replicate(width))
+    return acc
 
 
 class _State:

@@ -25,7 +25,7 @@ import os
 
 import numpy as np
 
-from protocol.attitude import ANGLE_LSB_RAD, program_of
+from protocol.attitude import ANGLE_LSB_RAD, PROGRAMS, program_of
 from protocol.outputs import replace_atomically
 from protocol.wire import BODY_GYRO, CHANNELS, COUNTER_MODULO
 
@@ -179,7 +179,7 @@ class Analysis:
                 p, r = self._host_gkf_like_fpga(prog)
             else:
                 p, r, _ = self.est["seed"] if "seed" in self.est else next(iter(self.est.values()))
-            if prog in ("seed", "gkf", "gkf-atomic"):
+            if prog in PROGRAMS:
                 s[f"fpga_vs_host_{prog}_rms_deg"] = tuple(
                     float(np.sqrt(np.mean(_wrap(a - b) ** 2))) * _DEG
                     for a, b in ((self.fpga["pitch"], p[k]), (self.fpga["roll"], r[k])))
@@ -231,7 +231,7 @@ def format_summary(s, log_name=""):
         lines.append("truth sidecar present, but none of its counters match the decoded frames")
     if s.get("fpga_program"):
         lines.append(f"FPGA Kalman program (attitude frames' status): {s['fpga_program']}")
-    for prog in ("seed", "gkf", "gkf-atomic"):
+    for prog in PROGRAMS:
         if f"fpga_vs_host_{prog}_rms_deg" in s:
             p, r = s[f"fpga_vs_host_{prog}_rms_deg"]
             what = "seed filter" if prog == "seed" else f"gkf (the {prog} program's parameters)"
